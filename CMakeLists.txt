@@ -1,0 +1,78 @@
+cmake_minimum_required(VERSION 3.18)
+project(criticvla VERSION 0.1.0 LANGUAGES C CXX)
+
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE Release)
+endif()
+add_compile_options(-Wall -Wextra -Wno-unused-parameter)
+
+find_package(Eigen3 REQUIRED NO_MODULE)
+find_package(fmt REQUIRED)
+find_package(nlohmann_json REQUIRED)
+find_package(CLI11 REQUIRED)
+find_package(SUMO REQUIRED)
+find_package(box2d REQUIRED)
+find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs)
+find_package(SQLite3 REQUIRED)
+find_package(cppzmq REQUIRED)
+find_package(Threads REQUIRED)
+find_package(GTest REQUIRED)
+
+# Version string baked into records and reports.
+execute_process(COMMAND git describe --always --dirty --abbrev=12
+  WORKING_DIRECTORY ${CMAKE_SOURCE_DIR} OUTPUT_VARIABLE CVLA_GIT_VERSION
+  OUTPUT_STRIP_TRAILING_WHITESPACE ERROR_QUIET)
+if(NOT CVLA_GIT_VERSION)
+  set(CVLA_GIT_VERSION "unknown")
+endif()
+
+# One static library per module; each module's sources are the .cc files of its folder.
+function(cvla_module name dir)
+  file(GLOB_RECURSE srcs CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/${dir}/*.cc)
+  if(srcs)
+    add_library(${name} STATIC ${srcs})
+    target_include_directories(${name} PUBLIC ${CMAKE_SOURCE_DIR})
+    target_link_libraries(${name} PUBLIC ${ARGN})
+  else()  # a module with headers only so far
+    add_library(${name} INTERFACE)
+    target_include_directories(${name} INTERFACE ${CMAKE_SOURCE_DIR})
+    target_link_libraries(${name} INTERFACE ${ARGN})
+  endif()
+endfunction()
+
+cvla_module(cvla_core core Eigen3::Eigen fmt::fmt nlohmann_json::nlohmann_json)
+target_compile_definitions(cvla_core PUBLIC CVLA_VERSION="${PROJECT_VERSION}"
+  CVLA_GIT_VERSION="${CVLA_GIT_VERSION}")
+cvla_module(cvla_sim sim cvla_core SUMO::libsumocpp box2d::box2d opencv_core opencv_imgproc
+  opencv_imgcodecs)
+cvla_module(cvla_scenarios scenarios cvla_sim cvla_core)
+cvla_module(cvla_engine engine cvla_core)
+
+add_executable(criticvla apps/main.cc)
+file(GLOB app_srcs CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/apps/cmd_*.cc)
+target_sources(criticvla PRIVATE ${app_srcs})
+target_link_libraries(criticvla PRIVATE cvla_scenarios cvla_engine cvla_sim cvla_core CLI11::CLI11)
+
+enable_testing()
+include(GoogleTest)
+# One test binary per module folder under tests/.
+function(cvla_tests module)
+  file(GLOB srcs CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/tests/${module}/*.cc)
+  if(srcs)
+    add_executable(test_${module} ${srcs})
+    target_link_libraries(test_${module} PRIVATE ${ARGN} GTest::gtest GTest::gtest_main)
+    target_compile_definitions(test_${module} PRIVATE
+      CVLA_BINARY="$<TARGET_FILE:criticvla>" CVLA_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
+    add_dependencies(test_${module} criticvla)
+    gtest_discover_tests(test_${module} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
+  endif()
+endfunction()
+cvla_tests(core cvla_core)
+cvla_tests(sim cvla_sim cvla_core)
+cvla_tests(scenarios cvla_scenarios cvla_engine cvla_sim cvla_core)
+cvla_tests(engine cvla_engine cvla_core)
+cvla_tests(apps cvla_core)
+

@@ -1,0 +1,41 @@
+// The agent interface: a sensor frame (and, for privileged agents, the snapshot) in,
+// a control (and optionally the plan and critique behind it) out.
+#pragma once
+#include <map>
+#include <memory>
+#include <optional>
+#include <string>
+
+#include "core/route.h"
+#include "core/scene.h"
+#include "core/status.h"
+
+namespace cvla {
+
+struct AgentContext {
+  const DenseRoute* route = nullptr;            // the global plan, world frame
+  std::map<std::string, std::string> settings;  // agent.* keys of --set, prefix removed
+  uint64_t seed = 0;
+};
+
+struct AgentOutput {
+  Control control;
+  std::optional<Plan> plan;          // the refined (or only) plan, ego frame
+  std::optional<Plan> rough_plan;    // Stage-1 plan before critique, when there is one
+  std::string critique;              // language critique, empty when none
+};
+
+class Agent {
+ public:
+  virtual ~Agent() = default;
+  virtual std::string name() const = 0;
+  // Called once before the first step; a failure ends the route as "Agent couldn't be set up".
+  virtual Status setup(const AgentContext& ctx) = 0;
+  // `priv` is non-null only when wants_privileged() is true.
+  virtual Result<AgentOutput> step(const SensorFrame& frame, const PrivilegedSnapshot* priv) = 0;
+  virtual bool wants_privileged() const { return false; }
+  // Steps between two calls at 20 Hz ticks (2 = 10 Hz); the last control is held in between.
+  virtual int tick_interval() const { return 1; }
+};
+
+}  // namespace cvla
