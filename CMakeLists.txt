@@ -50,11 +50,14 @@ cvla_module(cvla_sim sim cvla_core SUMO::libsumocpp box2d::box2d opencv_core ope
   opencv_imgcodecs)
 cvla_module(cvla_scenarios scenarios cvla_sim cvla_core)
 cvla_module(cvla_engine engine cvla_core)
+cvla_module(cvla_worker worker cvla_scenarios cvla_engine cvla_sim cvla_core)
+cvla_module(cvla_bench bench cvla_worker cvla_scenarios cvla_engine cvla_sim cvla_core)
 
 add_executable(criticvla apps/main.cc)
 file(GLOB app_srcs CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/apps/cmd_*.cc)
 target_sources(criticvla PRIVATE ${app_srcs})
-target_link_libraries(criticvla PRIVATE cvla_scenarios cvla_engine cvla_sim cvla_core CLI11::CLI11)
+target_link_libraries(criticvla PRIVATE cvla_bench cvla_worker cvla_scenarios cvla_engine cvla_sim cvla_core
+  CLI11::CLI11)
 
 enable_testing()
 include(GoogleTest)
@@ -72,7 +75,7 @@ function(cvla_tests module)
 endfunction()
 cvla_tests(core cvla_core)
 cvla_tests(sim cvla_sim cvla_core)
-cvla_tests(scenarios cvla_scenarios cvla_engine cvla_sim cvla_core)
+cvla_tests(scenarios cvla_worker cvla_scenarios cvla_engine cvla_sim cvla_core)
 cvla_tests(engine cvla_engine cvla_core)
 cvla_tests(apps cvla_core)
 

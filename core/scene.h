@@ -118,6 +118,9 @@ struct SensorFrame {
   Image front;
   Image rear;  // empty unless enabled
   double speed = 0.0;
+  // GNSS position and compass heading (world frame, noise-free), as the leaderboard's GPS + IMU.
+  Vec2 gnss = Vec2::Zero();
+  double compass = 0.0;
   // Next route target points in the ego frame (x forward, y left), nearest first.
   std::vector<Vec2> target_points;
 };

@@ -1,0 +1,30 @@
+// Subcommand registration for the one `criticvla` binary. Each command reports errors as one
+// line on stderr and a non-zero exit code.
+#pragma once
+#include <CLI/CLI.hpp>
+#include <map>
+#include <string>
+#include <vector>
+
+#include "core/status.h"
+
+namespace cvla::app {
+
+// Exit codes: 0 ok, 1 the job ran but failed, 2 bad input.
+constexpr int kExitOk = 0, kExitFailed = 1, kExitBadInput = 2;
+
+// The command's body sets this; main returns it.
+int& exit_code();
+
+void add_route_commands(CLI::App& app);
+void add_scenario_commands(CLI::App& app);
+void add_suite_commands(CLI::App& app);
+void add_bench_commands(CLI::App& app);
+
+// Parses repeated --set key=value; keys must start with one of `prefixes`.
+Result<std::map<std::string, std::string>> parse_settings(const std::vector<std::string>& items,
+                                                          const std::vector<std::string>& prefixes);
+// Prints "criticvla: <message>" to stderr and sets the exit code.
+void fail(int code, const std::string& message);
+
+}  // namespace cvla::app

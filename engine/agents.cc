@@ -1,0 +1,18 @@
+#include "engine/agents.h"
+
+#include <fmt/format.h>
+
+#include "engine/cruise_agent.h"
+
+namespace cvla {
+
+std::vector<std::string> agent_names() { return {"cruise"}; }
+
+Result<std::unique_ptr<Agent>> make_agent(const std::string& name) {
+  if (name == "cruise") return std::unique_ptr<Agent>(std::make_unique<CruiseAgent>());
+  std::string known;
+  for (const auto& n : agent_names()) known += (known.empty() ? "" : ", ") + n;
+  return Status::error(fmt::format("unknown agent '{}' (known: {})", name, known));
+}
+
+}  // namespace cvla
