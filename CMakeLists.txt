@@ -44,8 +44,9 @@ function(cvla_module name dir)
 endfunction()
 
 cvla_module(cvla_core core Eigen3::Eigen fmt::fmt nlohmann_json::nlohmann_json)
-target_compile_definitions(cvla_core PUBLIC CVLA_VERSION="${PROJECT_VERSION}"
-  CVLA_GIT_VERSION="${CVLA_GIT_VERSION}")
+# Only this one generated file changes with the commit, so a new commit rebuilds one TU.
+configure_file(core/version.cc.in ${CMAKE_BINARY_DIR}/generated/version.cc @ONLY)
+target_sources(cvla_core PRIVATE ${CMAKE_BINARY_DIR}/generated/version.cc)
 cvla_module(cvla_sim sim cvla_core SUMO::libsumocpp box2d::box2d opencv_core opencv_imgproc
   opencv_imgcodecs)
 cvla_module(cvla_scenarios scenarios cvla_sim cvla_core)

@@ -3,6 +3,7 @@
 #include <cstdlib>
 
 #include "apps/commands.h"
+#include "core/version.h"
 
 namespace cvla::app {
 
@@ -45,7 +46,7 @@ int main(int argc, char** argv) {
   if (!std::getenv("SUMO_HOME")) setenv("SUMO_HOME", "/usr/share/sumo", 1);
   CLI::App app{"criticvla: closed-loop driving benchmarks for critic-centric driving models"};
   app.require_subcommand(1);
-  app.set_version_flag("--version", std::string(CVLA_VERSION) + " (" + CVLA_GIT_VERSION + ")");
+  app.set_version_flag("--version", std::string(cvla::version()) + " (" + cvla::git_version() + ")");
   cvla::app::add_route_commands(app);
   cvla::app::add_scenario_commands(app);
   cvla::app::add_suite_commands(app);

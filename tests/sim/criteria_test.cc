@@ -247,7 +247,7 @@ TEST(Collision, ExtraTesterCountsTheSameHitTwice) {
   rc.stop_extra_collision_test();
   t = tick_at(2, 7.0, {30.5, 0}, 5.0);
   t.contacts = {{"8", "vehicle.car"}};
-  rc.tick(t);  // in-route window can't follow a 29 m jump in one tick? it can: < 30 m
+  rc.tick(t);  // 23.5 m from the in-route window: still on the route
   EXPECT_EQ(count(rc.events(), InfractionKind::CollisionVehicle), 1);
 }
 
@@ -507,7 +507,8 @@ int red_light_events(const TrafficLightState& l, std::vector<double> xs, double 
   std::vector<InfractionEvent> out;
   int n = 0;
   for (double x : xs) {
-    auto t = tick_at(++n, n * 0.05, {x, 0}, 5.0, yaw);
+    ++n;
+    auto t = tick_at(n, n * 0.05, {x, 0}, 5.0, yaw);
     t.lights = {l};
     r.tick(map, t, out);
   }
@@ -560,7 +561,7 @@ StopSign sign(const std::string& id = "SS1") {
   s.id = id;
   s.location = Vec2(95, -3);
   s.trigger_center = Vec2(96, 0);
-  s.trigger_extent = Vec2(1.5, 1.5);  // box x in (94.2, 97.8), y in (-1.8, 1.8)
+  s.trigger_extent = Vec2(1.25, 1.25);  // x1.2: box x in (94.5, 97.5), y in (-1.5, 1.5)
   s.lane_id = "E0_0";
   return s;
 }
@@ -572,7 +573,8 @@ struct StopRun {
   int n = 0;
   void at(double x, double speed, const StopSign& sg = sign(), double yaw = 0.0,
           Vec2 vel = Vec2(NAN, NAN)) {
-    auto t = tick_at(++n, n * 0.05, {x, 0}, speed, yaw);
+    ++n;
+    auto t = tick_at(n, n * 0.05, {x, 0}, speed, yaw);
     if (!std::isnan(vel.x())) t.ego.velocity = vel;
     t.stop_signs = {sg};
     s.tick(map, t, out);
@@ -595,11 +597,14 @@ TEST(StopSign, LanePointsFollowTheLaneAndStopAtItsEnd) {
 
 TEST(StopSign, AffectedNeedsProximityAndAPointStrictlyInsideTheBox) {
   StopSign s = sign();
-  EXPECT_TRUE(RunningStopTest::affected({{92.5, 0}, {94.5, 0}}, s));
-  EXPECT_FALSE(RunningStopTest::affected({{91.9, 0}, {94.5, 0}}, s));   // first point 4.1 m away
-  EXPECT_FALSE(RunningStopTest::affected({{92.5, 0}, {94.2, 0}}, s));   // on the edge: not inside
+  EXPECT_TRUE(RunningStopTest::affected({{92.5, 0}, {94.6, 0}}, s));
+  EXPECT_FALSE(RunningStopTest::affected({{91.9, 0}, {94.6, 0}}, s));  // first point 4.1 m away
+  EXPECT_TRUE(RunningStopTest::affected({{92.0, 0}, {94.6, 0}}, s));   // exactly 4 m: close enough
+  EXPECT_FALSE(RunningStopTest::affected({{92.5, 0}, {94.5, 0}}, s));  // on the edge: not inside
   EXPECT_TRUE(RunningStopTest::affected({{96, 0}}, s));
-  EXPECT_FALSE(RunningStopTest::affected({{96, 1.8}}, s));              // y edge
+  EXPECT_TRUE(RunningStopTest::affected({{96, 1.49}}, s));
+  EXPECT_FALSE(RunningStopTest::affected({{96, 1.5}}, s));  // y edge
+  EXPECT_FALSE(RunningStopTest::affected({}, s));
 }
 
 TEST(StopSign, PassingWithoutStoppingIsAnInfraction) {
@@ -679,7 +684,7 @@ CriteriaTick speed_tick(int k, double x, double ego_speed, int bg_count, double 
 }
 }  // namespace
 
-TEST(MinSpeed, CheckpointsCloseWhenProgressExceedsAThirtiethOfTheRoute) {
+TEST(MinSpeed, CheckpointsCloseWhenProgressExceedsATwentiethOfTheRoute) {
   // L = 100 m, L/20 = 5 m: with 1 m points a checkpoint closes on every 6th point (strict >).
   DenseRoute route = straight_route(0, 100);
   MinimumSpeedRouteTest m(route);
@@ -703,14 +708,15 @@ TEST(MinSpeed, CheckpointsCloseWhenProgressExceedsAThirtiethOfTheRoute) {
 }
 
 TEST(MinSpeed, TwentyEqualCheckpointsOnAFineRoute) {
-  // 0.1 m points: a checkpoint closes each time progress passes another 5.1 m, 19 times in
-  // 100 m, and the final one at the end makes 20.
-  DenseRoute route = straight_route(0, 100, 0.1);
+  // 0.125 m points: a checkpoint closes each time progress passes another 5.125 m (> L/20),
+  // 19 times in 100 m, and the final one at the end makes 20.
+  DenseRoute route = straight_route(0, 100, 0.125);
   MinimumSpeedRouteTest m(route);
   std::vector<InfractionEvent> out;
-  for (int k = 1; k < 1000; ++k) m.tick(route, speed_tick(k, k * 0.1 + 0.05, 5.0, 1, 5.0), out);
+  for (int k = 1; k < 800; ++k) m.tick(route, speed_tick(k, k * 0.125 + 0.0625, 5.0, 1, 5.0), out);
   EXPECT_EQ(out.size(), 19u);
-  m.terminate(route, speed_tick(1000, 99.95, 5.0, 1, 5.0), out);
+  EXPECT_EQ(m.index(), 799);
+  m.terminate(route, speed_tick(800, 99.9375, 5.0, 1, 5.0), out);
   EXPECT_EQ(out.size(), 20u);
   EXPECT_EQ(m.values().size(), 20u);
   EXPECT_EQ(out[0].message, "Average speed is 100.0% of the surrounding traffic's one");
@@ -775,9 +781,9 @@ TEST(MinSpeed, TheClosingTickBelongsToTheNextCheckpoint) {
 
 TEST(MinSpeed, RouteCriteriaFinishAddsTheFinalCheckpoint) {
   LaneMap map = two_way_map();
-  DenseRoute route = straight_route(0, 20);
+  DenseRoute route = straight_route(0, 40);
   RouteCriteria c(route, map);
-  for (int k = 1; k <= 19; ++k) {
+  for (int k = 1; k <= 39; ++k) {
     auto t = tick_at(k, k * 0.05, {k + 0.5, 0}, 8.0);
     t.background_count = 2;
     t.background_mean_speed = 10.0;
@@ -823,7 +829,6 @@ TEST(InRoute, ThirtyPercentOfTheRouteUnsafeEndsTheRoute) {
 }
 
 TEST(InRoute, WithinFifteenMetresIsSafe) {
-  LaneMap map = two_way_map();
   DenseRoute route = straight_route(0, 100);
   InRouteTest r;
   std::vector<InfractionEvent> out;
@@ -832,6 +837,18 @@ TEST(InRoute, WithinFifteenMetresIsSafe) {
   for (int k = 51; k <= 60; ++k) r.tick(route, tick_at(k, k * 0.05, {double(k), 15.1}, 20.0), out);
   EXPECT_DOUBLE_EQ(r.out_route_distance(), 10.0);
   EXPECT_TRUE(out.empty());
+}
+
+TEST(InRoute, TiesGoToTheLaterPointAndTheWindowIsSixPoints) {
+  DenseRoute route = straight_route(0, 100);
+  InRouteTest r;
+  std::vector<InfractionEvent> out;
+  r.tick(route, tick_at(1, 0.05, {0.5, 20.0}, 5.0), out);  // equidistant from points 0 and 1
+  EXPECT_EQ(r.index(), 1);
+  EXPECT_DOUBLE_EQ(r.out_route_distance(), 1.0);  // 20 m off: not safe
+  r.tick(route, tick_at(2, 0.10, {50.0, 0.0}, 5.0), out);  // only points 1..6 are searched
+  EXPECT_EQ(r.index(), 6);
+  EXPECT_TRUE(r.failed());  // 44 m from point 6
 }
 
 // ---------------------------------------------------------------------------------------------

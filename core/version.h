@@ -1,0 +1,7 @@
+// The build's version strings, baked into records and reports.
+#pragma once
+
+namespace cvla {
+const char* version();      // project version, e.g. "0.1.0"
+const char* git_version();  // `git describe` of the source tree at configure time
+}  // namespace cvla

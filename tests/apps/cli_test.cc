@@ -1,0 +1,116 @@
+// The `criticvla` binary as users and scripts see it: real processes, exit codes, one-line
+// errors, the stable JSON record, and a suite run over worker processes that resumes.
+#include <gtest/gtest.h>
+#include <sys/wait.h>
+
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <string>
+
+namespace fs = std::filesystem;
+
+namespace {
+
+struct CliRun {
+  int code = -1;
+  std::string out, err;
+};
+
+CliRun run_cli(const std::string& args) {
+  static int n = 0;
+  std::string err_file = (fs::temp_directory_path() / ("cvla-cli-err-" + std::to_string(getpid()) + "-" + std::to_string(n++))).string();
+  std::string cmd = std::string(CVLA_BINARY) + " " + args + " 2>" + err_file;
+  CliRun r;
+  FILE* p = popen(cmd.c_str(), "r");
+  char buf[4096];
+  size_t k;
+  while ((k = fread(buf, 1, sizeof buf, p)) > 0) r.out.append(buf, k);
+  int st = pclose(p);
+  r.code = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
+  std::ifstream f(err_file);
+  r.err.assign(std::istreambuf_iterator<char>(f), {});
+  fs::remove(err_file);
+  return r;
+}
+
+nlohmann::json strip_wall(nlohmann::json j) {
+  j["meta"].erase("duration_system");
+  j.erase("save_name");
+  j["criticvla"].erase("wall_time");
+  return j;
+}
+
+}  // namespace
+
+TEST(Cli, HelpListsTheSubcommands) {
+  CliRun r = run_cli("--help");
+  EXPECT_EQ(r.code, 0);
+  for (const char* c : {"route", "scenarios", "suite", "bench"}) EXPECT_NE(r.out.find(c), std::string::npos) << c;
+  EXPECT_EQ(run_cli("route run --help").code, 0);
+}
+
+TEST(Cli, RouteRunPrintsTheBench2DriveRecord) {
+  CliRun r = run_cli("route run --suite smoke --route 0 --agent cruise --seed 3 --json");
+  ASSERT_EQ(r.code, 0) << r.err;
+  auto j = nlohmann::json::parse(r.out);
+  EXPECT_EQ(j["route_id"], "RouteScenario_0_rep0");
+  EXPECT_EQ(j["status"], "Completed");
+  EXPECT_EQ(j["scores"]["score_route"], 100);
+  EXPECT_TRUE(j["scores"]["score_route"].is_number_integer());
+  EXPECT_EQ(j["infractions"].size(), 12u);
+  EXPECT_EQ(j["criticvla"]["seed"], 3);
+  EXPECT_EQ(j["criticvla"]["agent"], "cruise");
+  // Determinism across processes: the same record apart from wall times.
+  CliRun again = run_cli("route run --suite smoke --route 0 --agent cruise --seed 3 --json");
+  ASSERT_EQ(again.code, 0);
+  EXPECT_EQ(strip_wall(j).dump(), strip_wall(nlohmann::json::parse(again.out)).dump());
+}
+
+TEST(Cli, BadInputIsOneLineAndNonZero) {
+  for (const char* args : {"route run --suite nope --route 0", "route run --suite smoke --route 99",
+                           "route run --suite smoke --route 0 --agent nobody",
+                           "route run --suite smoke --route 0 --set bogus",
+                           "route run --suite smoke --route 0 --set agent.speed=fast",
+                           "route run --suite smoke --route x", "suite run --suite smoke --out /tmp/x --seeds 1,a",
+                           "frobnicate"}) {
+    CliRun r = run_cli(args);
+    EXPECT_EQ(r.code, 2) << args << ": " << r.err;
+    ASSERT_FALSE(r.err.empty()) << args;
+    EXPECT_EQ(r.err.find('\n'), r.err.size() - 1) << args << ": " << r.err;  // exactly one line
+    EXPECT_EQ(r.err.rfind("criticvla: ", 0), 0u) << r.err;
+  }
+}
+
+TEST(Cli, SuiteRunUsesWorkerProcessesAndResumes) {
+  fs::path out = fs::temp_directory_path() / ("cvla-suite-" + std::to_string(getpid()));
+  fs::remove_all(out);
+  CliRun r = run_cli("suite run --suite smoke --agent cruise --seeds 0 --workers 2 --out " + out.string());
+  ASSERT_EQ(r.code, 0) << r.err;
+  int records = 0;
+  for (const auto& e : fs::directory_iterator(out / "records")) records += e.path().extension() == ".json";
+  EXPECT_EQ(records, 26);
+  std::ifstream ck(out / "b2d" / "smoke_seed0.json");
+  auto j = nlohmann::json::parse(ck);
+  EXPECT_EQ(j["_checkpoint"]["records"].size(), 26u);
+  EXPECT_EQ(j["_checkpoint"]["progress"][0], 26);
+  EXPECT_EQ(j["entry_status"], "Finished");
+  EXPECT_TRUE(fs::exists(out / "summary.txt"));
+  // Resume: finished routes are kept; a lost (here: corrupted) record is driven again.
+  fs::path victim = out / "records" / "smoke_005_seed0.json";
+  std::string original;
+  {
+    std::ifstream f(victim);
+    original.assign(std::istreambuf_iterator<char>(f), {});
+  }
+  { std::ofstream(victim) << "{ not json"; }
+  CliRun again = run_cli("suite run --suite smoke --agent cruise --seeds 0 --workers 2 --out " + out.string());
+  ASSERT_EQ(again.code, 0) << again.err;
+  EXPECT_NE(again.out.find("25 already done"), std::string::npos) << again.out;
+  EXPECT_NE(again.out.find("[1/1] route   5"), std::string::npos) << again.out;
+  std::ifstream f(victim);
+  auto rec = nlohmann::json::parse(f);
+  EXPECT_EQ(rec["status"], nlohmann::json::parse(original)["status"]);
+  fs::remove_all(out);
+}
