@@ -32,10 +32,11 @@ double percentile(std::vector<double> v, double q) {
   return v[k];
 }
 
-// A 600 m two-by-two-lane road with flows both ways: about 30 vehicles in the world.
+// A 1.1 km two-by-two-lane road with flows both ways: about 30 vehicles in the world, long
+// enough for 2000 ticks at 8 m/s.
 WorldSetup bench_setup() {
   StraightRoadParams p;
-  p.length = 600;
+  p.length = 1100;
   p.lanes_fwd = 2;
   p.lanes_back = 2;
   p.parking = 2.5;
@@ -50,14 +51,14 @@ WorldSetup bench_setup() {
     b.id = fmt::format("bg_back{}", lane);
     b.edges = {"back"};
     b.end = 400;
-    b.period = 4.0;
+    b.period = 6.0;
     b.depart_lane = std::to_string(1 + lane);
     s.traffic.push_back(b);
     TrafficSpec f = b;
     f.id = fmt::format("bg_fwd{}", lane);
     f.edges = {"fwd"};
     f.depart_lane = std::to_string(2 + lane);
-    f.period = 4.0;
+    f.period = 6.0;
     s.traffic.push_back(f);
   }
   s.weather.precipitation = 60;
