@@ -100,7 +100,8 @@ std::string fmt_fixed(double x, int digits) {
   return printf_fixed(x, digits < 0 ? 0 : digits);
 }
 
-std::string fmt_coord(double v) { return fmt_fixed(v, 3); }
+// Bench2Drive formats locations as the Python repr of the value rounded to 3 decimals.
+std::string fmt_coord(double v) { return py_repr(py_round(v, 3)); }
 
 std::string fmt_location(double x, double y, double z) {
   return "(x=" + fmt_coord(x) + ", y=" + fmt_coord(y) + ", z=" + fmt_coord(z) + ")";

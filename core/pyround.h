@@ -18,9 +18,8 @@ std::string py_repr(double x);
 // Fixed notation with exactly `digits` decimals, correctly rounded (Python's format(x, ".3f")).
 std::string fmt_fixed(double x, int digits);
 
-// A coordinate of a Bench2Drive event message: rounded to 3 decimals, written with 3 decimals.
-// (Bench2Drive writes repr(round(v, 3)), e.g. "1.5"; this project fixes 3 decimals, e.g.
-// "1.500", as its own message format. This is the one place to change it.)
+// A coordinate of a Bench2Drive event message: repr(round(v, 3)) as Bench2Drive writes it,
+// e.g. "1.5", "-7.0", "12.346".
 std::string fmt_coord(double v);
 
 // "(x=<x>, y=<y>, z=<z>)" with fmt_coord values.

@@ -86,5 +86,6 @@ TEST(FmtFixed, CorrectlyRoundedFixedDigits) {
   EXPECT_EQ(fmt_fixed(1.0, 3), "1.000");
   EXPECT_EQ(fmt_fixed(-0.0001, 3), "-0.000");
   EXPECT_EQ(fmt_coord(12.3456), "12.346");
-  EXPECT_EQ(fmt_location(1.5, -2.0), "(x=1.500, y=-2.000, z=0.000)");
+  EXPECT_EQ(fmt_location(1.5, -2.0), "(x=1.5, y=-2.0, z=0.0)");
+  EXPECT_EQ(fmt_coord(-0.0001), "-0.0");  // Python: repr(round(-0.0001, 3))
 }

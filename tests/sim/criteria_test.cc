@@ -228,8 +228,8 @@ TEST(Collision, MessageFormat) {
   c.tick(t, 0, out);
   ASSERT_EQ(out.size(), 1u);
   EXPECT_EQ(out[0].message,
-            "Agent collided against object with type=vehicle.car and id=17 at (x=12.346, y=-7.000, "
-            "z=0.000)");
+            "Agent collided against object with type=vehicle.car and id=17 at (x=12.346, y=-7.0, "
+            "z=0.0)");
   EXPECT_DOUBLE_EQ(out[0].time, 1.0);
 }
 
@@ -528,7 +528,7 @@ TEST(RedLight, FiresWhenTheRearCrossesTheStopLineOnRed) {
   r.tick(map, t, out);
   ASSERT_EQ(out.size(), 1u);
   EXPECT_EQ(out[0].kind, InfractionKind::RedLight);
-  EXPECT_EQ(out[0].message, "Agent ran a red light TL1 at (x=95.000, y=-5.000, z=0.000)");
+  EXPECT_EQ(out[0].message, "Agent ran a red light TL1 at (x=95.0, y=-5.0, z=0.0)");
   EXPECT_EQ(out[0].other_id, "TL1");
 }
 
@@ -619,7 +619,7 @@ TEST(StopSign, PassingWithoutStoppingIsAnInfraction) {
   r.at(99, 5);  // lane points 99..100 are all past the box
   ASSERT_EQ(r.out.size(), 1u);
   EXPECT_EQ(r.out[0].kind, InfractionKind::StopSign);
-  EXPECT_EQ(r.out[0].message, "Agent ran a stop with id=SS1 at (x=95.000, y=-3.000, z=0.000)");
+  EXPECT_EQ(r.out[0].message, "Agent ran a stop with id=SS1 at (x=95.0, y=-3.0, z=0.0)");
   EXPECT_FALSE(r.s.target());
 }
 
@@ -814,7 +814,7 @@ TEST(InRoute, DeviatedBeyondThirtyMetres) {
     EXPECT_EQ(c.end(), RouteEnd::Deviated);
     ASSERT_EQ(count(c.events(), InfractionKind::RouteDeviation), 1);
     EXPECT_EQ(c.events().back().message,
-              "Agent deviated from the route at (x=0.500, y=30.100, z=0.000)");
+              "Agent deviated from the route at (x=0.5, y=30.1, z=0.0)");
   }
 }
 
@@ -866,7 +866,7 @@ TEST(Blocked, SixtySecondsBelowPointOne) {
   c.tick(tick_at(4, 61.05, {0.5, 0}, 0.0));  // 60.05 s
   EXPECT_EQ(c.end(), RouteEnd::Blocked);
   ASSERT_EQ(count(c.events(), InfractionKind::VehicleBlocked), 1);
-  EXPECT_EQ(c.events().back().message, "Agent got blocked at (x=0.500, y=0.000, z=0.000)");
+  EXPECT_EQ(c.events().back().message, "Agent got blocked at (x=0.5, y=0.0, z=0.0)");
 }
 
 TEST(Blocked, SpeedAtPointOneResetsTheClock) {

@@ -230,7 +230,7 @@ TEST(RouteRecordJson, OurBlockAndRoundTrip) {
   r.seed = 18446744073709551615ull;
   r.agent_stats = {{"steps", 1225}, {"mean_ms", 3.5}};
   r.events = {ev(InfractionKind::OutsideRouteLanes, "Agent went outside its route lanes for about 3.0 meters (7.5% of the completed route)", 7.5),
-              ev(InfractionKind::VehicleBlocked, "Agent got blocked at (x=1.250, y=-3.500, z=0.000)"),
+              ev(InfractionKind::VehicleBlocked, "Agent got blocked at (x=1.25, y=-3.5, z=0.0)"),
               ev(InfractionKind::YieldEmergency, "Agent failed to yield to an emergency vehicle", 0, 1)};
   r.events[0].other_id = "";
   r.events[1].other_id = "x";
