@@ -20,6 +20,7 @@ find_package(SQLite3 REQUIRED)
 find_package(cppzmq REQUIRED)
 find_package(Threads REQUIRED)
 find_package(GTest REQUIRED)
+find_package(tomlplusplus REQUIRED)
 
 # Version string baked into records and reports.
 execute_process(COMMAND git describe --always --dirty --abbrev=12
@@ -51,14 +52,19 @@ cvla_module(cvla_sim sim cvla_core SUMO::libsumocpp box2d::box2d opencv_core ope
   opencv_imgcodecs)
 cvla_module(cvla_scenarios scenarios cvla_sim cvla_core)
 cvla_module(cvla_engine engine cvla_core)
-cvla_module(cvla_worker worker cvla_scenarios cvla_engine cvla_sim cvla_core)
-cvla_module(cvla_bench bench cvla_worker cvla_scenarios cvla_engine cvla_sim cvla_core)
+cvla_module(cvla_results results cvla_core SQLite::SQLite3)
+cvla_module(cvla_coordinator coordinator cvla_results cvla_core cppzmq Threads::Threads
+  tomlplusplus::tomlplusplus)
+cvla_module(cvla_worker worker cvla_scenarios cvla_engine cvla_sim cvla_core cppzmq Threads::Threads)
+cvla_module(cvla_web web cvla_results cvla_core)
+cvla_module(cvla_bench bench cvla_worker cvla_scenarios cvla_engine cvla_sim cvla_web cvla_results
+  cvla_core)
 
 add_executable(criticvla apps/main.cc)
 file(GLOB app_srcs CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/apps/cmd_*.cc)
 target_sources(criticvla PRIVATE ${app_srcs})
-target_link_libraries(criticvla PRIVATE cvla_bench cvla_worker cvla_scenarios cvla_engine cvla_sim cvla_core
-  CLI11::CLI11)
+target_link_libraries(criticvla PRIVATE cvla_bench cvla_coordinator cvla_worker cvla_web cvla_results
+  cvla_scenarios cvla_engine cvla_sim cvla_core CLI11::CLI11)
 
 enable_testing()
 include(GoogleTest)
@@ -70,7 +76,9 @@ function(cvla_tests module)
     target_link_libraries(test_${module} PRIVATE ${ARGN} GTest::gtest GTest::gtest_main)
     target_compile_definitions(test_${module} PRIVATE
       CVLA_BINARY="$<TARGET_FILE:criticvla>" CVLA_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
-    add_dependencies(test_${module} criticvla)
+    if(module STREQUAL "apps" OR module STREQUAL "coordinator" OR module STREQUAL "web")
+      add_dependencies(test_${module} criticvla)  # these tests start the binary
+    endif()
     gtest_discover_tests(test_${module} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
   endif()
 endfunction()
@@ -78,5 +86,9 @@ cvla_tests(core cvla_core)
 cvla_tests(sim cvla_sim cvla_core)
 cvla_tests(scenarios cvla_worker cvla_scenarios cvla_engine cvla_sim cvla_core)
 cvla_tests(engine cvla_engine cvla_core)
+cvla_tests(results cvla_results cvla_core)
+cvla_tests(coordinator cvla_coordinator cvla_worker cvla_results cvla_scenarios cvla_engine cvla_sim
+  cvla_core)
+cvla_tests(web cvla_web cvla_results cvla_core)
 cvla_tests(apps cvla_core)
 

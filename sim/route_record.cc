@@ -216,6 +216,9 @@ nlohmann::ordered_json to_json(const RouteRecord& r) {
   c["comfort"] = r.comfort;
   c["ticks"] = r.ticks;
   c["attempt"] = r.attempt;
+  c["route_points"] = r.route_points;
+  c["first_junction_point"] = r.first_junction_point;
+  c["code_version"] = r.code_version;
   oj ev = oj::array();
   for (const auto& e : r.events) {
     oj x = oj::object();
@@ -375,6 +378,9 @@ Result<RouteRecord> record_from_json_impl(const J& j) {
     rd.num(*c, cp, "comfort", r.comfort);
     rd.integer(*c, cp, "ticks", r.ticks);
     rd.integer(*c, cp, "attempt", r.attempt);
+    rd.integer(*c, cp, "route_points", r.route_points);
+    rd.integer(*c, cp, "first_junction_point", r.first_junction_point);
+    rd.str(*c, cp, "code_version", r.code_version);
     if (const J* ev = rd.array(*c, cp, "events")) {
       for (size_t i = 0; i < ev->size() && rd.error.empty(); ++i) {
         const J& x = (*ev)[i];

@@ -34,6 +34,11 @@ struct RouteRecord {
   double comfort = -1;     // set by the runner
   nlohmann::json agent_stats = nlohmann::json::object();
   int attempt = 1;
+  // For Bench2Drive's Traffic_Signs credit: dense route points N and the 1-based position of the
+  // first point inside a junction (-1 when the route has none).
+  int route_points = 0;
+  int first_junction_point = -1;
+  std::string code_version;  // git describe of the build that drove the route
   std::string wall_time;  // local start time "YYYY-MM-DDTHH:MM:SS"; feeds save_name's stamp
 
   // Derived (spec 4).

@@ -6,6 +6,7 @@
 
 #include "core/comfort.h"
 #include "core/hash.h"
+#include "core/version.h"
 
 namespace cvla {
 
@@ -59,6 +60,8 @@ RouteRecord run_route(const WorldSetup& setup, const RouteMeta& meta, Agent& age
   rec.agent = opt.agent;
   rec.config_hash = config_hash(opt.agent, opt.settings);
   rec.attempt = opt.attempt;
+  rec.code_version = git_version();
+  rec.wall_time = wall_time_now();
   auto fail_early = [&](RouteEnd end, const std::string& why) {
     rec.end = end;
     rec.agent_stats["error"] = why;
@@ -74,6 +77,9 @@ RouteRecord run_route(const WorldSetup& setup, const RouteMeta& meta, Agent& age
   }
   if (!st) return fail_early(RouteEnd::SimulationCrashed, st.message());
   rec.route_length = world.route().length();
+  rec.route_points = static_cast<int>(world.route().size());
+  int fj = world.route().first_junction_index();
+  rec.first_junction_point = fj < 0 ? -1 : fj + 1;
 
   AgentContext ctx;
   ctx.route = &world.route();
@@ -166,7 +172,6 @@ RouteRecord run_route(const WorldSetup& setup, const RouteMeta& meta, Agent& age
   rec.end = end;
   rec.ticks = std::min(world.tick(), opt.max_ticks);
   rec.duration_game = world.time();
-  rec.efficiency = efficiency_route_value(criteria.min_speed_values());
   rec.comfort = comfort_route_score(samples);
   rec.agent_stats["agent_steps"] = agent_steps;
   if (!error.empty()) rec.agent_stats["error"] = error;

@@ -239,7 +239,8 @@ TEST(RouteRecordJson, OurBlockAndRoundTrip) {
   EXPECT_EQ(keys(j["criticvla"]),
             (std::vector<std::string>{"suite", "route_index", "scenario_type", "seed", "agent",
                                       "config_hash", "end", "efficiency", "comfort", "ticks",
-                                      "attempt", "events", "agent_stats", "wall_time"}));
+                                      "attempt", "route_points", "first_junction_point", "code_version", "events",
+                                      "agent_stats", "wall_time"}));
   EXPECT_EQ(keys(j["criticvla"]["events"][0]),
             (std::vector<std::string>{"kind", "time", "x", "y", "other_id", "value", "source",
                                       "message"}));

@@ -1,0 +1,99 @@
+// The results store: one SQLite file (WAL) holding campaigns, their runs (variant x seed), the
+// planned jobs (run x route), every route result and a compact frame log for drill-downs.
+//
+// Contract:
+// - One writer per database (the coordinator); any number of readers (report, `results`).
+// - Every write is one transaction with prepared statements; a crash at any instant leaves the
+//   file consistent and every result whose put_result() returned is present.
+// - A result that arrives twice for the same (run, route) is stored once (put_result -> false).
+// - Route records are the JSON of `criticvla route run --json` (Bench2Drive layout plus the
+//   "criticvla" object); the store keeps the whole record and indexes its key figures.
+// - The schema is versioned (PRAGMA user_version) and migrated forward on open; a database of a
+//   newer schema than this build knows is refused with a one-line error.
+#pragma once
+#include <cstdint>
+#include <memory>
+#include <nlohmann/json.hpp>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "core/status.h"
+
+namespace cvla {
+
+struct CampaignInfo {
+  int64_t id = 0;
+  std::string name;
+  std::string spec_text;     // the campaign spec as given (TOML)
+  std::string code_version;  // git describe of the build that ran it
+  std::string host;
+  std::vector<std::string> tags;  // e.g. "nightly"
+  std::string started, finished;  // ISO-8601 UTC; finished empty while running
+};
+
+struct RunInfo {
+  int64_t id = 0;
+  int64_t campaign_id = 0;
+  std::string variant;             // variant name, e.g. "refinement_steps=2"
+  nlohmann::json variant_config;   // agent name + every setting of the variant
+  std::string config_hash;
+  uint64_t seed = 0;
+  std::string suite;               // suite the run's routes come from
+  std::vector<int> routes;         // planned route indices (the denominator)
+  std::string source = "criticvla";  // or "import:<file>" for imported Bench2Drive results
+};
+
+// One planned route of a run, with its result status.
+struct JobInfo {
+  int64_t run_id = 0;
+  int route_index = 0;
+  bool done = false;
+};
+
+struct StoredResult {
+  int64_t run_id = 0;
+  int route_index = 0;
+  int attempt = 1;
+  nlohmann::json record;  // the route record
+};
+
+// Sampled keyframes of one route for the report's drill-down (plans, critique, actors).
+struct FrameLog {
+  int64_t run_id = 0;
+  int route_index = 0;
+  nlohmann::json frames;  // array of keyframe objects, kept compact by the writer
+};
+
+class Store {
+ public:
+  enum class Mode { ReadWrite, ReadOnly };
+  // ReadWrite creates the file (and migrates it); ReadOnly never modifies it and fails on a
+  // missing file.
+  static Result<std::unique_ptr<Store>> open(const std::string& path, Mode mode);
+  virtual ~Store() = default;
+
+  virtual int schema_version() const = 0;
+
+  // Planning (the coordinator records the whole plan before the first job is sent).
+  virtual Result<int64_t> create_campaign(const CampaignInfo& c) = 0;
+  virtual Result<int64_t> add_run(const RunInfo& r) = 0;  // also plans its jobs (r.routes)
+  virtual Status finish_campaign(int64_t campaign_id) = 0;
+
+  // Results. Returns true when stored, false when (run, route) already had a result.
+  virtual Result<bool> put_result(int64_t run_id, int route_index, const nlohmann::json& record,
+                                  int attempt) = 0;
+  virtual Status put_frames(const FrameLog& f) = 0;
+
+  // Queries.
+  virtual Result<std::vector<CampaignInfo>> campaigns() = 0;
+  virtual Result<CampaignInfo> campaign(int64_t id) = 0;
+  virtual Result<std::optional<CampaignInfo>> find_campaign(const std::string& name) = 0;
+  virtual Result<std::vector<RunInfo>> runs(int64_t campaign_id) = 0;
+  virtual Result<RunInfo> run(int64_t run_id) = 0;
+  virtual Result<std::vector<JobInfo>> jobs(int64_t campaign_id) = 0;  // all planned jobs
+  virtual Result<std::vector<StoredResult>> results(int64_t run_id) = 0;
+  virtual Result<std::optional<FrameLog>> frames(int64_t run_id, int route_index) = 0;
+};
+
+}  // namespace cvla
