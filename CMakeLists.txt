@@ -21,6 +21,7 @@ find_package(cppzmq REQUIRED)
 find_package(Threads REQUIRED)
 find_package(GTest REQUIRED)
 find_package(tomlplusplus REQUIRED)
+find_package(Torch REQUIRED)  # libtorch 1.13 (Debian libtorch-dev), CPU
 
 # Version string baked into records and reports.
 execute_process(COMMAND git describe --always --dirty --abbrev=12
@@ -30,17 +31,22 @@ if(NOT CVLA_GIT_VERSION)
   set(CVLA_GIT_VERSION "unknown")
 endif()
 
-# One static library per module; each module's sources are the .cc files of its folder.
+# One static library per module; each module's sources are the .cc files of its folder
+# (recursively), less the subfolders named after EXCLUDE (those are modules of their own).
 function(cvla_module name dir)
+  cmake_parse_arguments(M "" "" "EXCLUDE" ${ARGN})
   file(GLOB_RECURSE srcs CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/${dir}/*.cc)
+  foreach(ex ${M_EXCLUDE})
+    list(FILTER srcs EXCLUDE REGEX "^${CMAKE_SOURCE_DIR}/${ex}/")
+  endforeach()
   if(srcs)
     add_library(${name} STATIC ${srcs})
     target_include_directories(${name} PUBLIC ${CMAKE_SOURCE_DIR})
-    target_link_libraries(${name} PUBLIC ${ARGN})
+    target_link_libraries(${name} PUBLIC ${M_UNPARSED_ARGUMENTS})
   else()  # a module with headers only so far
     add_library(${name} INTERFACE)
     target_include_directories(${name} INTERFACE ${CMAKE_SOURCE_DIR})
-    target_link_libraries(${name} INTERFACE ${ARGN})
+    target_link_libraries(${name} INTERFACE ${M_UNPARSED_ARGUMENTS})
   endif()
 endfunction()
 
@@ -50,8 +56,11 @@ configure_file(core/version.cc.in ${CMAKE_BINARY_DIR}/generated/version.cc @ONLY
 target_sources(cvla_core PRIVATE ${CMAKE_BINARY_DIR}/generated/version.cc)
 cvla_module(cvla_sim sim cvla_core SUMO::libsumocpp box2d::box2d opencv_core opencv_imgproc
   opencv_imgcodecs)
-cvla_module(cvla_scenarios scenarios cvla_sim cvla_core)
-cvla_module(cvla_engine engine cvla_core)
+cvla_module(cvla_scenarios scenarios cvla_sim cvla_core tomlplusplus::tomlplusplus)
+# engine/model (the libtorch model) is its own module, so only its few TUs pay libtorch's
+# compile cost (~20 s and 1.1 GB each).
+cvla_module(cvla_engine engine cvla_core EXCLUDE engine/model)
+cvla_module(cvla_model engine/model cvla_core "${TORCH_LIBRARIES}")
 cvla_module(cvla_results results cvla_core SQLite::SQLite3)
 cvla_module(cvla_coordinator coordinator cvla_results cvla_core cppzmq Threads::Threads
   tomlplusplus::tomlplusplus)
@@ -64,7 +73,7 @@ add_executable(criticvla apps/main.cc)
 file(GLOB app_srcs CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/apps/cmd_*.cc)
 target_sources(criticvla PRIVATE ${app_srcs})
 target_link_libraries(criticvla PRIVATE cvla_bench cvla_coordinator cvla_worker cvla_web cvla_results
-  cvla_scenarios cvla_engine cvla_sim cvla_core CLI11::CLI11)
+  cvla_scenarios cvla_engine cvla_model cvla_sim cvla_core CLI11::CLI11)
 
 enable_testing()
 include(GoogleTest)
@@ -86,6 +95,7 @@ cvla_tests(core cvla_core)
 cvla_tests(sim cvla_sim cvla_core)
 cvla_tests(scenarios cvla_worker cvla_scenarios cvla_engine cvla_sim cvla_core)
 cvla_tests(engine cvla_engine cvla_core)
+cvla_tests(model cvla_model cvla_core)
 cvla_tests(results cvla_results cvla_core)
 cvla_tests(coordinator cvla_coordinator cvla_worker cvla_results cvla_scenarios cvla_engine cvla_sim
   cvla_core)

@@ -20,6 +20,14 @@ void add_route_commands(CLI::App& app);
 void add_scenario_commands(CLI::App& app);
 void add_suite_commands(CLI::App& app);
 void add_bench_commands(CLI::App& app);
+void add_bench_engine_command(CLI::App& app);  // bench engine (after add_bench_commands)
+void add_campaign_commands(CLI::App& app);  // campaign run|plan|slurm|k8s
+void add_worker_commands(CLI::App& app);    // worker --connect
+void add_keys_commands(CLI::App& app);      // keys --out
+void add_results_commands(CLI::App& app);   // results, export b2d, import b2d
+void add_annotate_commands(CLI::App& app);  // annotate; bench annotate (after add_bench_commands)
+void add_bench_annotate_command(CLI::App& bench);  // bench annotate, from add_annotate_commands
+void add_report_commands(CLI::App& app);    // report, nightly compare
 
 // Parses repeated --set key=value; keys must start with one of `prefixes`.
 Result<std::map<std::string, std::string>> parse_settings(const std::vector<std::string>& items,

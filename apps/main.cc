@@ -51,6 +51,13 @@ int main(int argc, char** argv) {
   cvla::app::add_scenario_commands(app);
   cvla::app::add_suite_commands(app);
   cvla::app::add_bench_commands(app);
+  cvla::app::add_bench_engine_command(app);
+  cvla::app::add_campaign_commands(app);
+  cvla::app::add_worker_commands(app);
+  cvla::app::add_keys_commands(app);
+  cvla::app::add_results_commands(app);
+  cvla::app::add_annotate_commands(app);
+  cvla::app::add_report_commands(app);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

@@ -10,6 +10,19 @@
 //   "criticvla" object); the store keeps the whole record and indexes its key figures.
 // - The schema is versioned (PRAGMA user_version) and migrated forward on open; a database of a
 //   newer schema than this build knows is refused with a one-line error.
+// Details of the SQLite implementation (results/store.cc):
+// - WAL, synchronous=FULL by default (StoreOptions), foreign keys on, one BEGIN IMMEDIATE
+//   transaction per write, every statement prepared and bound.
+// - Errors are one line, "db <path>: <reason>": "no such file" (ReadOnly), "not a readable SQLite
+//   database (...)", "not a criticvla results database (...)", "schema version N is newer than
+//   this build's M"; ReadOnly also refuses an older version (it cannot migrate) and every write.
+// - ReadOnly opens with SQLITE_OPEN_READONLY and query_only: the database file is never written.
+//   (SQLite may create the empty -wal/-shm companions a WAL reader needs; a later read-write
+//   open removes them.)
+// - put_result() validates the record (results/figures.h route_figures) and that the run planned
+//   the route and that the record is that route; errors change nothing.
+// - find_campaign() returns the newest campaign of that name; put_frames() keeps the first log of
+//   a (run, route), like put_result(), and needs a planned route.
 #pragma once
 #include <cstdint>
 #include <memory>
@@ -19,6 +32,7 @@
 #include <vector>
 
 #include "core/status.h"
+#include "results/figures.h"
 
 namespace cvla {
 
@@ -51,6 +65,13 @@ struct JobInfo {
   bool done = false;
 };
 
+// One element of a batch for put_results().
+struct ResultPut {
+  int route_index = 0;
+  nlohmann::json record;
+  int attempt = 1;
+};
+
 struct StoredResult {
   int64_t run_id = 0;
   int route_index = 0;
@@ -65,12 +86,25 @@ struct FrameLog {
   nlohmann::json frames;  // array of keyframe objects, kept compact by the writer
 };
 
+// Open options beyond the mode (added; open(path, mode) uses the defaults).
+struct StoreOptions {
+  // synchronous=FULL (default): an acknowledged result survives a process crash AND a power loss
+  // or OS crash (WAL fsync on every commit). false -> synchronous=NORMAL: survives any process
+  // crash (SIGKILL included), but the last commits may be lost on power loss.
+  bool sync_full = true;
+  int busy_timeout_ms = 10000;  // wait this long for another connection's lock
+};
+
 class Store {
  public:
   enum class Mode { ReadWrite, ReadOnly };
   // ReadWrite creates the file (and migrates it); ReadOnly never modifies it and fails on a
   // missing file.
   static Result<std::unique_ptr<Store>> open(const std::string& path, Mode mode);
+  static Result<std::unique_ptr<Store>> open(const std::string& path, Mode mode,
+                                             const StoreOptions& options);
+  // The schema version this build creates and migrates to.
+  static int current_schema_version();
   virtual ~Store() = default;
 
   virtual int schema_version() const = 0;
@@ -94,6 +128,17 @@ class Store {
   virtual Result<std::vector<JobInfo>> jobs(int64_t campaign_id) = 0;  // all planned jobs
   virtual Result<std::vector<StoredResult>> results(int64_t run_id) = 0;
   virtual Result<std::optional<FrameLog>> frames(int64_t run_id, int route_index) = 0;
+
+  // Added queries (with defaults built on the ones above, so a test double need not implement
+  // them; the SQLite store answers them from its indexed columns without parsing records).
+  // The key figures of every result of a run, by route index.
+  virtual Result<std::vector<RouteFigures>> figures(int64_t run_id);
+  // The planned jobs of a campaign that have no result yet.
+  virtual Result<std::vector<JobInfo>> pending_jobs(int64_t campaign_id);
+  // Many results of one run at once (imports, benchmarks): every record is validated first and
+  // the SQLite store writes the batch in ONE transaction (all or nothing; one fsync). Element i
+  // is true when stored, false for a duplicate (including a repeat inside the batch).
+  virtual Result<std::vector<bool>> put_results(int64_t run_id, const std::vector<ResultPut>& batch);
 };
 
 }  // namespace cvla

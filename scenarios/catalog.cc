@@ -8,6 +8,14 @@ namespace cvla {
 
 // The family registration functions (one per scenarios/family_*.cc). Add a line per family.
 void register_all_scenario_families() {
+  void register_overtaking_scenarios(); register_overtaking_scenarios();  // A, B (family_overtaking.cc)
+  void register_giveway_scenarios(); register_giveway_scenarios();        // C (family_giveway.cc)
+  void register_brake_scenarios(); register_brake_scenarios();            // D (family_brake.cc)
+  void register_midblock_scenarios(); register_midblock_scenarios();      // G mid-block (family_midblock.cc)
+  void register_junction_e_scenarios(); register_junction_e_scenarios();
+  void register_junction_f_scenarios(); register_junction_f_scenarios();
+  void register_highway_scenarios(); register_highway_scenarios();
+  void register_vanilla_scenarios(); register_vanilla_scenarios();
 }
 
 namespace {

@@ -29,6 +29,7 @@ struct ScenarioParams {
   int index = 0;       // route index in its suite
   int variant = 0;     // 0..4 in b2d220, 0..N in train
   uint64_t seed = 0;   // the route's seed (geometry and parameter draws are fixed by the suite file)
+  uint64_t run_seed = 0;  // the seed the route is run with (make_route's seed: traffic, behaviours)
   std::map<std::string, double> num;
   std::map<std::string, std::string> str;
   Weather weather;

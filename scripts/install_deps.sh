@@ -4,6 +4,7 @@
 set -euo pipefail
 
 PKGS=(
+  chromium
   build-essential cmake ninja-build pkg-config git
   sumo sumo-tools
   libbox2d-dev

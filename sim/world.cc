@@ -208,9 +208,12 @@ Status World::build_route(const WorldSetup& s) {
     while (!via.empty() && via[0] == ':') {
       pieces.push_back({to_points(libsumo::Lane::getShape(via)), true, via, libsumo::Lane::getMaxSpeed(via)});
       route_lanes_.push_back(via);
+      // A turn split by an internal junction continues through the link's next internal lane
+      // (e.g. :C_11_0 -> Wout_2 via :C_21_0); the outer link's approachedLane is the exit.
       auto next = libsumo::Lane::getLinks(via);
       if (next.empty()) break;
-      via = next[0].approachedLane;
+      const std::string& nv = next[0].approachedInternal;
+      via = (!nv.empty() && nv[0] == ':') ? nv : std::string();
     }
     lane = link->approachedLane;
   }

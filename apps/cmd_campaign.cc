@@ -1,0 +1,187 @@
+// criticvla campaign run|plan|slurm|k8s: campaigns from a TOML spec (coordinator/spec.h).
+//   run    plans the campaign into the store and shards it over local and/or remote workers
+//          (coordinator/coordinator.h), then prints the per-variant summary.
+//   plan   prints the expansion (variants, settings, runs, jobs) without running anything.
+//   slurm  prints a job-array script, k8s a Deployment manifest, that start remote workers.
+// This file wires the simulator-side pieces the coordinator does not link: the suite and agent
+// catalog, the record check and the "Failed - Simulation crashed" record.
+#include <fmt/format.h>
+
+#include <filesystem>
+#include <iostream>
+#include <thread>
+
+#include "apps/commands.h"
+#include "coordinator/coordinator.h"
+#include "coordinator/launchers.h"
+#include "coordinator/spec.h"
+#include "core/version.h"
+#include "engine/agents.h"
+#include "scenarios/suite.h"
+#include "sim/route_record.h"
+#include "worker/job_exec.h"
+
+namespace cvla::app {
+namespace fs = std::filesystem;
+
+namespace {
+
+Catalog catalog() {
+  Catalog c;
+  for (const auto& s : list_suites()) c.suites[s.name] = s.size;
+  c.agents = agent_names();
+  return c;
+}
+
+nlohmann::json failed_record(const proto::Job& job, int attempts, const std::string& why) {
+  RouteRecord r;
+  std::map<std::string, std::string> settings;
+  if (auto def = make_route(job.suite, job.route, job.seed)) {
+    r.scenario_type = def->meta.scenario_type;
+    r.scenario_name = def->meta.scenario_name;
+    r.town = def->meta.town;
+    r.weather_id = def->meta.weather_id;
+    settings = def->default_settings;
+  }
+  for (const auto& [k, v] : without_fault_hooks(job.settings)) settings[k] = v;
+  r.suite = job.suite;
+  r.route_index = job.route;
+  r.seed = job.seed;
+  r.agent = job.agent;
+  r.config_hash = config_hash(job.agent, settings);
+  r.attempt = attempts;
+  r.end = RouteEnd::SimulationCrashed;
+  r.code_version = git_version();
+  r.wall_time = wall_time_now();
+  r.agent_stats["error"] = why;
+  return nlohmann::json::parse(to_json(r).dump());
+}
+
+Status check_record(const proto::Job& job, const nlohmann::json& j) {
+  auto r = record_from_json(j);
+  if (!r) return r.status();
+  if (r->suite != job.suite || r->route_index != job.route || r->seed != job.seed)
+    return Status::error(fmt::format("record is {} route {} seed {}, not the job's {} route {} seed {}", r->suite,
+                                     r->route_index, r->seed, job.suite, job.route, job.seed));
+  return Status::ok();
+}
+
+std::string self_exe() {
+  std::error_code ec;
+  auto p = fs::read_symlink("/proc/self/exe", ec);
+  return ec ? std::string("criticvla") : p.string();
+}
+
+}  // namespace
+
+void add_campaign_commands(CLI::App& app) {
+  auto* campaign = app.add_subcommand("campaign", "Campaigns: suites x seeds x variants on worker processes");
+  campaign->require_subcommand(1);
+
+  // --- run ---
+  auto* run = campaign->add_subcommand("run", "Plan a campaign into the store and run it on workers");
+  struct RunOpts {
+    std::string spec, db, worker_log, curve_secret, curve_allowed;
+    int workers = -1;
+    std::vector<std::string> binds;
+    bool resume = false, quiet = false;
+  };
+  auto ro = std::make_shared<RunOpts>();
+  run->add_option("spec", ro->spec, "Campaign spec (TOML)")->required();
+  run->add_option("--db", ro->db, "Results store (SQLite file; created when missing)")->required();
+  run->add_option("--workers", ro->workers, "Local worker processes (default: one per core; 0: remote only)")
+      ->check(CLI::Range(0, 1024));
+  run->add_option("--bind", ro->binds, "Also listen here for remote workers, e.g. tcp://*:5555");
+  run->add_flag("--resume", ro->resume, "Finish a campaign of the same name in --db: run only jobs without a result");
+  run->add_option("--curve-secret", ro->curve_secret, "CURVE: the coordinator's secret key file (criticvla keys)");
+  run->add_option("--curve-allowed", ro->curve_allowed, "CURVE: folder of the allowed workers' *.pub keys");
+  run->add_option("--worker-log", ro->worker_log, "Local workers' log (default: <db>.workers.log)");
+  run->add_flag("--quiet", ro->quiet, "No line per job; only problems and the summary");
+  run->callback([ro] {
+    auto spec = load_campaign(ro->spec, catalog());
+    if (!spec) return fail(kExitBadInput, spec.message());
+    CoordinatorOptions o;
+    o.db_path = ro->db;
+    o.binds = ro->binds;
+    o.local_workers = ro->workers >= 0 ? ro->workers : static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
+    o.worker_exe = self_exe();
+    o.worker_log = ro->worker_log;
+    o.resume = ro->resume;
+    o.curve_secret_file = ro->curve_secret;
+    o.curve_allowed_dir = ro->curve_allowed;
+    o.quiet = ro->quiet;
+    if (fs::path(o.db_path).has_parent_path()) {
+      std::error_code ec;
+      fs::create_directories(fs::path(o.db_path).parent_path(), ec);
+    }
+    CampaignHooks hooks;
+    hooks.failed_record = failed_record;
+    hooks.check_record = check_record;
+    auto oc = run_campaign(*spec, o, hooks);
+    if (oc.exit_code != 0) {
+      std::cout << std::flush;
+      return fail(oc.exit_code, oc.message);
+    }
+  });
+
+  // --- plan ---
+  auto* plan = campaign->add_subcommand("plan", "Print a campaign's variants, runs and jobs without running them");
+  auto plan_spec = std::make_shared<std::string>();
+  plan->add_option("spec", *plan_spec, "Campaign spec (TOML)")->required();
+  plan->callback([plan_spec] {
+    auto spec = load_campaign(*plan_spec, catalog());
+    if (!spec) return fail(kExitBadInput, spec.message());
+    std::cout << fmt::format("campaign {}: suite {} ({} routes), {} seeds, {} variants, {} runs, {} jobs, retries {}, "
+                             "job_timeout_s {}\n",
+                             spec->name, spec->suite, spec->routes.size(), spec->seeds.size(), spec->variants.size(),
+                             spec->variants.size() * spec->seeds.size(), planned_jobs(*spec), spec->retries,
+                             spec->job_timeout_s);
+    for (const auto& v : spec->variants) {
+      std::string settings;
+      for (const auto& [k, val] : v.settings) settings += fmt::format(" {}={}", k, val);
+      std::cout << fmt::format("variant {}: agent {} config {}{}\n", v.name, v.agent, v.config_hash(),
+                               settings.empty() ? "" : " settings" + settings);
+    }
+  });
+
+  // --- slurm / k8s ---
+  struct LaunchOpts {
+    std::string spec;
+    LauncherOptions l;
+  };
+  auto add_launch = [&](const char* name, const char* help, bool slurm) {
+    auto* c = campaign->add_subcommand(name, help);
+    auto lo = std::make_shared<LaunchOpts>();
+    c->add_option("spec", lo->spec, "Campaign spec (TOML)")->required();
+    c->add_option("--connect", lo->l.connect, "The coordinator's endpoint as workers see it, e.g. tcp://head:5555")
+        ->required();
+    c->add_option("--workers", lo->l.workers, "Workers to start (default: min(jobs, 32))")->check(CLI::Range(1, 100000));
+    c->add_option("--exe", lo->l.exe, "criticvla on the workers' machines");
+    c->add_option("--idle-exit", lo->l.idle_exit_s, "A worker exits after this many seconds without a coordinator");
+    if (slurm) {
+      c->add_option("--curve-secret", lo->l.curve_secret, "CURVE: the worker secret key file on the nodes");
+      c->add_option("--curve-server", lo->l.curve_server, "CURVE: the coordinator's public key file on the nodes");
+      c->add_option("--partition", lo->l.partition, "Slurm partition");
+      c->add_option("--time", lo->l.time_limit, "Slurm time limit per array task");
+      c->add_option("--mem", lo->l.mem, "Slurm memory per array task");
+    } else {
+      c->add_option("--image", lo->l.image, "Container image with criticvla");
+      c->add_option("--namespace", lo->l.k8s_namespace, "Kubernetes namespace");
+      c->add_option("--curve-secret-name", lo->l.curve_k8s_secret,
+                    "CURVE: Kubernetes Secret with worker.secret and coordinator.pub");
+    }
+    c->callback([lo, slurm] {
+      auto spec = load_campaign(lo->spec, catalog());
+      if (!spec) return fail(kExitBadInput, spec.message());
+      if (lo->l.connect.rfind("tcp://", 0) != 0)
+        return fail(kExitBadInput, "--connect " + lo->l.connect + ": remote workers need a tcp:// endpoint");
+      if (slurm && lo->l.curve_secret.empty() != lo->l.curve_server.empty())
+        return fail(kExitBadInput, "--curve-secret and --curve-server go together");
+      std::cout << (slurm ? slurm_script(*spec, lo->l) : k8s_manifest(*spec, lo->l));
+    });
+  };
+  add_launch("slurm", "Print a Slurm job-array script that starts workers for this campaign", true);
+  add_launch("k8s", "Print a Kubernetes Deployment manifest that starts workers for this campaign", false);
+}
+
+}  // namespace cvla::app

@@ -1,0 +1,80 @@
+// The campaign coordinator: plans a campaign into the store, then shards its jobs over worker
+// processes through one ZeroMQ ROUTER socket (protocol: coordinator/protocol.h).
+//
+// Contract:
+// - Planning: the whole plan (create_campaign + one add_run per variant x seed, each planning its
+//   routes) is in the store before the first job is sent. A campaign name already in the store is
+//   refused unless `resume`; with `resume` the stored runs must match the spec (variant, seed,
+//   config hash, routes) and only jobs without a result are queued again.
+// - One coordinator per database: an exclusive lock on "<db>.lock" (flock, released by the kernel
+//   even on SIGKILL); a second coordinator fails at once with a one-line error.
+// - Durability: a result is written (Store::put_result, one transaction) before its ack is sent;
+//   a result for a job that already has one is acknowledged and not stored again; a result that
+//   fails the record check counts as a failed attempt.
+// - Liveness: heartbeats every spec.heartbeat_s both ways; a worker silent for
+//   spec.dead_after_beats beats is dead and its job re-queued; a job running longer than
+//   spec.job_timeout_s is abandoned (a local worker is killed) and re-queued; every loss is one
+//   failed attempt, and a job with spec.retries failed attempts is stored with the record of
+//   hooks.failed_record ("Failed - Simulation crashed") and the campaign goes on.
+// - Local workers: `local_workers` processes of `worker_exe worker --connect ...` are started,
+//   die with the coordinator (PR_SET_PDEATHSIG), are replaced when they die while jobs remain,
+//   and are stopped (stop message, then SIGKILL after a grace period) at the end.
+// - Bad input reported by a worker (error class bad_input, e.g. an unknown sim.* setting) stops
+//   the campaign with exit code 2: retrying cannot help. Finished results stay.
+// - SIGINT / SIGTERM stop cleanly: finished results stay, running jobs are abandoned (they run
+//   again on --resume), exit code 130.
+// - Malformed messages and messages of another protocol version never stop the coordinator; the
+//   sender gets an error message (fatal for a version mismatch) and is not given jobs.
+#pragma once
+#include <functional>
+#include <iosfwd>
+#include <nlohmann/json.hpp>
+#include <string>
+#include <vector>
+
+#include "coordinator/protocol.h"
+#include "coordinator/spec.h"
+#include "core/status.h"
+
+namespace cvla {
+
+class Store;
+
+// What the coordinator needs from the simulator side, injected by the app.
+struct CampaignHooks {
+  // The record stored for a job that failed every attempt: status "Failed - Simulation crashed",
+  // RC 0, all infraction lists empty, identity from the job.
+  std::function<nlohmann::json(const proto::Job& job, int attempts, const std::string& why)> failed_record;
+  // Checks a result's record before it is stored (parses, and is the job's suite/route/seed).
+  std::function<Status(const proto::Job& job, const nlohmann::json& record)> check_record;
+};
+
+struct CoordinatorOptions {
+  std::string db_path;
+  std::vector<std::string> binds;  // extra endpoints (--bind); local workers use an ipc endpoint
+  int local_workers = 0;
+  std::string worker_exe;         // the criticvla binary for local workers
+  std::string worker_log;         // local workers' stdout+stderr (appended); "" = <db>.workers.log
+  bool resume = false;
+  std::string curve_secret_file;  // CURVE server secret key file; empty = no CURVE
+  std::string curve_allowed_dir;  // folder of allowed worker *.pub keys
+  bool quiet = false;             // no line per job; only start, problems and the summary
+  std::ostream* out = nullptr;    // progress and summary (default std::cout)
+};
+
+struct CampaignOutcome {
+  int exit_code = 0;  // 0 done, 1 failed, 2 bad input, 130 interrupted
+  int64_t campaign_id = 0;
+  int planned_jobs = 0, already_done = 0, stored = 0, failed_jobs = 0, duplicates = 0;
+  int worker_deaths = 0, retries = 0;
+  std::string message;  // one line when exit_code != 0
+};
+
+// Runs the campaign to the end (or to the first fatal problem) and prints progress, then the
+// per-variant summary from the stored records.
+CampaignOutcome run_campaign(const CampaignSpec& spec, const CoordinatorOptions& opt, const CampaignHooks& hooks);
+
+// The per-variant summary of a stored campaign: DS mean ± std and SR mean ± std over seeds.
+Result<std::string> campaign_summary(Store& store, int64_t campaign_id);
+
+}  // namespace cvla

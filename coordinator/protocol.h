@@ -1,0 +1,354 @@
+// The coordinator <-> worker wire protocol (version 1), header-only so the coordinator library
+// and the worker library both use it without either linking the other.
+//
+// Transport: one ROUTER at the coordinator, one DEALER per worker (ZeroMQ). Every message is one
+// frame holding a JSON object (at the ROUTER it arrives as [routing id, body]). Every body has
+//   "version": kProtocolVersion   and   "type": one of the types below.
+//
+//   ready      worker -> coord   {worker, host, pid, kinds: ["route"], job_id: running job or ""}
+//   job        coord  -> worker  {job: {id, kind, suite, route, seed, agent, settings{}, attempt,
+//                                 timeout_s}, heartbeat_s, dead_beats}
+//   heartbeat  both directions   {job_id: running job or "" (worker), heartbeat_s, dead_beats (coord)}
+//   result     worker -> coord   {job_id, record: the route record JSON (sim/route_record.h)}
+//   ack        coord  -> worker  {job_id}: the result is durably stored; the worker may forget it
+//   error      both directions   {job_id (may be ""), class, text, fatal}
+//                                class: protocol | bad_input | unknown_kind | crash | timeout | busy
+//   stop       coord  -> worker  {text}: the campaign is over, exit 0
+//
+// Contract:
+// - decode() never throws and never crashes on any byte string; it returns a one-line error
+//   naming the offending field. A body of another protocol version decodes to an error whose
+//   text starts with "protocol version" (the receiver answers with a fatal "error").
+// - encode(decode(x)) keeps every field the type defines; unknown extra fields are ignored
+//   (forward-compatible additions within a version).
+// - Job ids are "<run id>:<route index>": stable across coordinator restarts on the same store,
+//   so a result from a worker that outlived a coordinator can still be matched.
+// - A job's `kind` names what to run; only "route" (one route evaluation) exists now. A worker
+//   answers an unknown kind with error class "unknown_kind".
+#pragma once
+#include <cstdint>
+#include <map>
+#include <nlohmann/json.hpp>
+#include <optional>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include "core/status.h"
+
+namespace cvla::proto {
+
+constexpr int kProtocolVersion = 1;
+// Bodies above this size are refused before parsing (a route record is a few KiB).
+constexpr size_t kMaxBodyBytes = 16u << 20;
+
+enum class Type { Ready, Job, Heartbeat, Result, Ack, Error, Stop };
+
+inline const char* to_string(Type t) {
+  switch (t) {
+    case Type::Ready: return "ready";
+    case Type::Job: return "job";
+    case Type::Heartbeat: return "heartbeat";
+    case Type::Result: return "result";
+    case Type::Ack: return "ack";
+    case Type::Error: return "error";
+    case Type::Stop: return "stop";
+  }
+  return "?";
+}
+
+inline std::optional<Type> type_from_string(std::string_view s) {
+  for (Type t : {Type::Ready, Type::Job, Type::Heartbeat, Type::Result, Type::Ack, Type::Error, Type::Stop})
+    if (s == to_string(t)) return t;
+  return std::nullopt;
+}
+
+// Everything a worker needs to run one job.
+struct Job {
+  std::string id;              // "<run id>:<route index>"
+  std::string kind = "route";  // what to run; only "route" so far
+  std::string suite;
+  int route = 0;
+  uint64_t seed = 0;
+  std::string agent;
+  std::map<std::string, std::string> settings;  // agent.* / sim.* keys, as `--set`
+  int attempt = 1;
+  double timeout_s = 0;  // wall-clock limit of the job on the worker; 0 = none
+
+  bool operator==(const Job& o) const {
+    return id == o.id && kind == o.kind && suite == o.suite && route == o.route && seed == o.seed &&
+           agent == o.agent && settings == o.settings && attempt == o.attempt && timeout_s == o.timeout_s;
+  }
+};
+
+struct Message {
+  Type type = Type::Heartbeat;
+  int version = kProtocolVersion;
+  // ready
+  std::string worker, host;
+  int64_t pid = 0;
+  std::vector<std::string> kinds;
+  // job
+  Job job;
+  // liveness parameters the coordinator imposes (job, heartbeat from the coordinator); 0 = unset
+  double heartbeat_s = 0;
+  int dead_beats = 0;
+  // ready / heartbeat (worker's running job), result, ack, error
+  std::string job_id;
+  // result
+  nlohmann::json record;
+  // error / stop
+  std::string error_class, text;
+  bool fatal = false;
+};
+
+inline Message make(Type t) {
+  Message m;
+  m.type = t;
+  return m;
+}
+
+inline Message make_error(const std::string& job_id, const std::string& cls, const std::string& text, bool fatal) {
+  Message m = make(Type::Error);
+  m.job_id = job_id;
+  m.error_class = cls;
+  m.text = text;
+  m.fatal = fatal;
+  return m;
+}
+
+inline nlohmann::json job_to_json(const Job& j) {
+  nlohmann::json o;
+  o["id"] = j.id;
+  o["kind"] = j.kind;
+  o["suite"] = j.suite;
+  o["route"] = j.route;
+  o["seed"] = j.seed;
+  o["agent"] = j.agent;
+  o["settings"] = j.settings;
+  o["attempt"] = j.attempt;
+  o["timeout_s"] = j.timeout_s;
+  return o;
+}
+
+inline std::string encode(const Message& m) {
+  nlohmann::json o;
+  o["version"] = m.version;
+  o["type"] = to_string(m.type);
+  switch (m.type) {
+    case Type::Ready:
+      o["worker"] = m.worker;
+      o["host"] = m.host;
+      o["pid"] = m.pid;
+      o["kinds"] = m.kinds;
+      o["job_id"] = m.job_id;
+      break;
+    case Type::Job:
+      o["job"] = job_to_json(m.job);
+      o["heartbeat_s"] = m.heartbeat_s;
+      o["dead_beats"] = m.dead_beats;
+      break;
+    case Type::Heartbeat:
+      o["job_id"] = m.job_id;
+      o["heartbeat_s"] = m.heartbeat_s;
+      o["dead_beats"] = m.dead_beats;
+      break;
+    case Type::Result:
+      o["job_id"] = m.job_id;
+      o["record"] = m.record;
+      break;
+    case Type::Ack:
+      o["job_id"] = m.job_id;
+      break;
+    case Type::Error:
+      o["job_id"] = m.job_id;
+      o["class"] = m.error_class;
+      o["text"] = m.text;
+      o["fatal"] = m.fatal;
+      break;
+    case Type::Stop:
+      o["text"] = m.text;
+      break;
+  }
+  return o.dump();
+}
+
+namespace detail {
+
+// Typed field readers: each returns an error naming the field when it is missing or mistyped.
+struct Reader {
+  const nlohmann::json& o;
+  std::string where;  // prefix for nested objects, e.g. "job."
+  Status st;
+
+  const nlohmann::json* get(const char* key, bool required) {
+    if (!st) return nullptr;
+    auto it = o.find(key);
+    if (it == o.end()) {
+      if (required) st = Status::error("missing field '" + where + key + "'");
+      return nullptr;
+    }
+    return &*it;
+  }
+  void fail(const char* key, const char* what) {
+    if (st) st = Status::error("field '" + where + key + "': expected " + what);
+  }
+  void str(const char* key, std::string* out, bool required = true) {
+    if (auto* v = get(key, required)) {
+      if (v->is_string()) *out = v->get<std::string>();
+      else fail(key, "a string");
+    }
+  }
+  void boolean(const char* key, bool* out, bool required = true) {
+    if (auto* v = get(key, required)) {
+      if (v->is_boolean()) *out = v->get<bool>();
+      else fail(key, "true or false");
+    }
+  }
+  // Signed integers in [lo, hi].
+  void integer(const char* key, int64_t* out, int64_t lo, int64_t hi, bool required = true) {
+    if (auto* v = get(key, required)) {
+      if (v->is_number_integer() && !v->is_number_unsigned() && v->get<int64_t>() >= lo && v->get<int64_t>() <= hi)
+        *out = v->get<int64_t>();
+      else if (v->is_number_unsigned() && v->get<uint64_t>() <= static_cast<uint64_t>(INT64_MAX) &&
+               static_cast<int64_t>(v->get<uint64_t>()) >= lo && static_cast<int64_t>(v->get<uint64_t>()) <= hi)
+        *out = static_cast<int64_t>(v->get<uint64_t>());
+      else
+        fail(key, "an integer in range");
+    }
+  }
+  void integer(const char* key, int* out, int lo, int hi, bool required = true) {
+    int64_t x = *out;
+    integer(key, &x, lo, hi, required);
+    *out = static_cast<int>(x);
+  }
+  // Any non-negative 64-bit integer.
+  void uinteger(const char* key, uint64_t* out, bool required = true) {
+    if (auto* v = get(key, required)) {
+      if (v->is_number_unsigned()) *out = v->get<uint64_t>();
+      else if (v->is_number_integer() && v->get<int64_t>() >= 0) *out = static_cast<uint64_t>(v->get<int64_t>());
+      else fail(key, "a non-negative integer");
+    }
+  }
+  void number(const char* key, double* out, double lo, double hi, bool required = true) {
+    if (auto* v = get(key, required)) {
+      if (v->is_number() && v->get<double>() >= lo && v->get<double>() <= hi) *out = v->get<double>();
+      else fail(key, "a number in range");
+    }
+  }
+};
+
+}  // namespace detail
+
+inline Result<Message> decode(std::string_view body) {
+  if (body.size() > kMaxBodyBytes) return Status::error("malformed message: body larger than 16 MiB");
+  nlohmann::json o = nlohmann::json::parse(body.begin(), body.end(), nullptr, /*allow_exceptions=*/false);
+  if (o.is_discarded()) return Status::error("malformed message: not JSON");
+  if (!o.is_object()) return Status::error("malformed message: not a JSON object");
+  auto v = o.find("version");
+  if (v == o.end()) return Status::error("malformed message: missing field 'version'");
+  if (!v->is_number_integer()) return Status::error("malformed message: field 'version': expected an integer");
+  if (v->get<int64_t>() != kProtocolVersion)
+    return Status::error("protocol version " + std::to_string(v->get<int64_t>()) + " not supported (this side speaks " +
+                         std::to_string(kProtocolVersion) + ")");
+  Message m;
+  detail::Reader r{o, "", Status::ok()};
+  std::string type;
+  r.str("type", &type);
+  if (!r.st) return Status::error("malformed message: " + r.st.message());
+  auto t = type_from_string(type);
+  if (!t) return Status::error("malformed message: unknown type '" + type.substr(0, 40) + "'");
+  m.type = *t;
+  switch (m.type) {
+    case Type::Ready: {
+      r.str("worker", &m.worker);
+      r.str("host", &m.host);
+      r.integer("pid", &m.pid, 0, INT64_MAX);
+      r.str("job_id", &m.job_id, false);
+      if (auto* k = r.get("kinds", true)) {
+        if (!k->is_array()) r.fail("kinds", "an array of strings");
+        else
+          for (const auto& e : *k) {
+            if (!e.is_string()) { r.fail("kinds", "an array of strings"); break; }
+            m.kinds.push_back(e.get<std::string>());
+          }
+      }
+      break;
+    }
+    case Type::Job: {
+      auto* j = r.get("job", true);
+      if (j && !j->is_object()) r.fail("job", "an object");
+      if (j && r.st) {
+        detail::Reader jr{*j, "job.", Status::ok()};
+        jr.str("id", &m.job.id);
+        jr.str("kind", &m.job.kind);
+        jr.str("suite", &m.job.suite);
+        jr.integer("route", &m.job.route, 0, INT32_MAX);
+        jr.uinteger("seed", &m.job.seed);
+        jr.str("agent", &m.job.agent);
+        jr.integer("attempt", &m.job.attempt, 1, 1000000);
+        jr.number("timeout_s", &m.job.timeout_s, 0, 1e9);
+        if (auto* s = jr.get("settings", true)) {
+          if (!s->is_object()) jr.fail("settings", "an object of strings");
+          else
+            for (auto it = s->begin(); it != s->end(); ++it) {
+              if (!it.value().is_string()) { jr.fail("settings", "an object of strings"); break; }
+              m.job.settings[it.key()] = it.value().get<std::string>();
+            }
+        }
+        r.st = jr.st;
+      }
+      r.number("heartbeat_s", &m.heartbeat_s, 0, 3600, false);
+      r.integer("dead_beats", &m.dead_beats, 0, 1000000, false);
+      break;
+    }
+    case Type::Heartbeat:
+      r.str("job_id", &m.job_id, false);
+      r.number("heartbeat_s", &m.heartbeat_s, 0, 3600, false);
+      r.integer("dead_beats", &m.dead_beats, 0, 1000000, false);
+      break;
+    case Type::Result: {
+      r.str("job_id", &m.job_id);
+      if (auto* rec = r.get("record", true)) {
+        if (!rec->is_object()) r.fail("record", "an object");
+        else m.record = *rec;
+      }
+      break;
+    }
+    case Type::Ack:
+      r.str("job_id", &m.job_id);
+      break;
+    case Type::Error:
+      r.str("job_id", &m.job_id, false);
+      r.str("class", &m.error_class);
+      r.str("text", &m.text);
+      r.boolean("fatal", &m.fatal, false);
+      break;
+    case Type::Stop:
+      r.str("text", &m.text, false);
+      break;
+  }
+  if (!r.st) return Status::error("malformed " + type + " message: " + r.st.message());
+  return m;
+}
+
+// Job ids: "<run id>:<route index>".
+inline std::string job_id(int64_t run_id, int route) { return std::to_string(run_id) + ":" + std::to_string(route); }
+
+inline bool parse_job_id(const std::string& id, int64_t* run_id, int* route) {
+  auto colon = id.find(':');
+  if (colon == std::string::npos || colon == 0 || colon + 1 >= id.size() || id.size() > 40) return false;
+  try {
+    size_t a = 0, b = 0;
+    long long r = std::stoll(id.substr(0, colon), &a);
+    long long k = std::stoll(id.substr(colon + 1), &b);
+    if (a != colon || b != id.size() - colon - 1 || r < 0 || k < 0 || k > INT32_MAX) return false;
+    *run_id = r;
+    *route = static_cast<int>(k);
+    return true;
+  } catch (...) {
+    return false;
+  }
+}
+
+}  // namespace cvla::proto

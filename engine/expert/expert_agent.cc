@@ -1,0 +1,490 @@
+#include "engine/expert/expert_agent.h"
+
+#include <fmt/format.h>
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+
+#include "core/lane_map.h"
+#include "engine/expert/expert_config.h"
+#include "engine/expert/forecast.h"
+
+namespace cvla {
+
+using namespace expert;
+
+namespace {
+
+constexpr double kInf = std::numeric_limits<double>::infinity();
+constexpr double kEgoMaxSteer = ctrl::kEgoMaxSteerRad;
+constexpr double kStepSeconds = 0.05;
+
+Result<double> parse_number(const std::map<std::string, std::string>& s, const std::string& key, double def, double lo,
+                            double hi) {
+  auto it = s.find(key);
+  if (it == s.end()) return def;
+  char* end = nullptr;
+  double v = std::strtod(it->second.c_str(), &end);
+  if (end == it->second.c_str() || *end != '\0' || !std::isfinite(v))
+    return Status::error(fmt::format("agent.{}: '{}' is not a number", key, it->second));
+  if (v < lo || v > hi) return Status::error(fmt::format("agent.{}: {} outside [{}, {}]", key, v, lo, hi));
+  return v;
+}
+
+Result<bool> parse_switch(const std::map<std::string, std::string>& s, const std::string& key, bool def) {
+  auto it = s.find(key);
+  if (it == s.end()) return def;
+  if (it->second == "on") return true;
+  if (it->second == "off") return false;
+  return Status::error(fmt::format("agent.{}: expected on or off, got '{}'", key, it->second));
+}
+
+bool is_vru(const ActorState& a) { return a.kind == ActorKind::Pedestrian || a.kind == ActorKind::Bicycle; }
+
+ConstraintKind kind_of(const ActorState& a) {
+  switch (a.kind) {
+    case ActorKind::Pedestrian: return ConstraintKind::Pedestrian;
+    case ActorKind::Bicycle: return ConstraintKind::Bicycle;
+    case ActorKind::Static: return ConstraintKind::Obstacle;
+    case ActorKind::Vehicle: break;
+  }
+  return ConstraintKind::Leader;
+}
+
+// Does the path pass through `lane_id` near arc length s?
+bool path_has_lane_near(const LocalPath& path, double s, const std::string& lane_id, double window) {
+  size_t a = path.index_at(std::max(0.0, s - window)), b = path.index_at(s + window);
+  for (size_t i = a; i <= b && i < path.size(); ++i)
+    if (path.lane_id(i) == lane_id) return true;
+  return false;
+}
+
+}  // namespace
+
+ExpertAgent::ExpertAgent() {
+  ControllerConfig c;
+  c.creep = false;  // the expert waits at a red light for as long as it is red
+  controller_ = PlanController(c);
+}
+
+Status ExpertAgent::setup(const AgentContext& ctx) {
+  if (!ctx.route || ctx.route->size() < 2) return Status::error("expert: needs a route");
+  route_ = ctx.route;
+  static const char* known[] = {"speed", "target_ratio", "lane_shift", "forecast", "junction_check"};
+  for (const auto& [k, v] : ctx.settings)
+    if (std::find_if(std::begin(known), std::end(known), [&](const char* n) { return k == n; }) == std::end(known))
+      return Status::error(fmt::format("expert: unknown setting agent.{} (known: speed, target_ratio, lane_shift, "
+                                       "forecast, junction_check)", k));
+  ExpertSettings s;
+  auto speed = parse_number(ctx.settings, "speed", 1e9, 0.0, 1e9);
+  if (!speed) return speed.status();
+  s.speed_cap = *speed;
+  auto ratio = parse_number(ctx.settings, "target_ratio", kTargetSpeedRatio, 0.05, 1.5);
+  if (!ratio) return ratio.status();
+  s.target_ratio = *ratio;
+  for (auto [key, out] : {std::pair<const char*, bool*>{"lane_shift", &s.lane_shift},
+                          {"forecast", &s.forecast}, {"junction_check", &s.junction_check}}) {
+    auto r = parse_switch(ctx.settings, key, true);
+    if (!r) return r.status();
+    *out = *r;
+  }
+  settings_ = s;
+  index_ = 0;
+  tracked_ = false;
+  last_time_ = -1.0;
+  stops_served_.clear();
+  stop_hold_.clear();
+  junction_wait_ = 0.0;
+  gap_taken_ = -1.0;
+  brisk_ = false;
+  junction_ahead_ = false;
+  shifter_.reset();
+  controller_.reset();
+  return Status::ok();
+}
+
+void ExpertAgent::track(const EgoState& ego) {
+  const auto& pts = route_->points();
+  size_t lo = tracked_ ? (index_ > static_cast<size_t>(kTrackerBackSearch) ? index_ - kTrackerBackSearch : 0) : 0;
+  size_t hi = tracked_ ? std::min(pts.size(), index_ + kTrackerForwardSearch) : pts.size();
+  size_t best = lo;
+  double best_d = kInf;
+  for (size_t i = lo; i < hi; ++i) {
+    double d = (pts[i].p - ego.position).squaredNorm();
+    if (d < best_d) best_d = d, best = i;
+  }
+  index_ = best;
+  tracked_ = true;
+}
+
+Result<AgentOutput> ExpertAgent::step(const SensorFrame& frame, const PrivilegedSnapshot* priv) {
+  if (!priv) return Status::error("expert: needs the privileged snapshot");
+  if (!route_) return Status::error("expert: step before setup");
+  const PrivilegedSnapshot& S = *priv;
+  const EgoState& ego = S.ego;
+  const auto& actors = S.actors;
+  const double dt = last_time_ < 0 ? kStepSeconds : std::max(S.time - last_time_, 1e-3);
+  last_time_ = S.time;
+  const double hl = ego.half_length, hw = ego.half_width;
+  const double v = ego.speed;
+  const double grip = std::clamp(S.weather.grip(), 0.3, 1.0);
+  const double max_decel = kPlanMaxDecelDry * grip;
+  ExpertDebug dbg;
+
+  // --- 1. Where we are on the route; the unshifted route around us. ---
+  track(ego);
+  dbg.route_index = index_;
+  const auto& cum = route_->cumulative();
+  const size_t first = index_ > static_cast<size_t>(kPathBehind) ? index_ - static_cast<size_t>(kPathBehind) : 0;
+  const size_t last = std::min(route_->size() - 1, index_ + static_cast<size_t>(kPathAhead));
+  LocalPath base;
+  base.build(*route_, first, last, {}, kPathExtension);
+  const auto base_proj = base.project(ego.position);
+  const double ego_route_s = base.route_s(0) + base_proj.s;
+  dbg.route_s = ego_route_s;
+
+  // --- 2. Cruise target. ---
+  const double limit = (*route_)[index_].speed_limit;
+  double target = std::min(settings_.target_ratio * limit, settings_.speed_cap);
+  dbg.target_speed = target;
+
+  // --- 3. Lane shifts. ---
+  ShiftDecision shift;
+  if (settings_.lane_shift) {
+    ShiftInput si;
+    si.route = route_;
+    si.lanes = S.lanes;
+    si.ego = &ego;
+    si.actors = &actors;
+    si.base = &base;
+    si.ego_route_s = ego_route_s;
+    si.ego_lateral = base_proj.lateral;
+    si.target_speed = target;
+    shift = shifter_.update(si);
+  }
+  dbg.shift_state = shift.state;
+  dbg.shift_reason = shift.reason;
+  LocalPath path;
+  if (shift.shifts.empty()) path = base;
+  else path.build(*route_, first, last, shift.shifts, kPathExtension);
+  const double s_ego = path.project(ego.position).s;
+
+  // Speed cap along the path.
+  std::vector<double> cruise(path.size());
+  for (size_t i = 0; i < path.size(); ++i) {
+    double c = std::min(settings_.target_ratio * path.speed_limit(i), settings_.speed_cap);
+    if (path.in_junction(i)) c = std::min(c, kMaxSpeedInJunction);
+    cruise[i] = std::min(c, shift.speed_cap);
+  }
+  SpeedCap cap;
+  cap.build(path, cruise, kMaxLateralAccel * grip, kCurveApproachDecel);
+
+  // --- 4. Constraints for the IDM. ---
+  std::vector<SpeedConstraint> cons;
+  auto add = [&](ConstraintKind k, const std::string& id, double s, double v_lead, bool from_front, double s0,
+                 double T) {
+    SpeedConstraint c;
+    c.kind = k;
+    c.id = id;
+    c.s = s;
+    c.v_lead = v_lead;
+    c.from_front = from_front;
+    c.idm = {s0, T};
+    cons.push_back(c);
+  };
+
+  // Actors in the corridor (now, or for cyclists and pedestrians, in their forecast).
+  for (const ActorState& a : actors) {
+    if ((a.box.center - ego.position).norm() > kActorRange) continue;
+    const FrenetBox f = path.frenet(a.box);
+    if (f.s_max < s_ego || f.s_min > s_ego + kActorRange) continue;
+    const double w = hw + (is_vru(a) ? kCorridorMarginVru : kCorridorMarginVehicle);
+    const double path_yaw = path.line().heading_at(f.s_center);
+    const double v_par = a.velocity.dot(heading_vec(path_yaw));
+    const double hd = std::abs(wrap_angle(a.box.yaw - path_yaw));
+    const bool in_now = f.lat_min < w && f.lat_max > -w;
+    const bool static_like = a.kind == ActorKind::Static;
+    if (in_now && f.s_min > s_ego) {
+      // Crossing or oncoming vehicles on the move are for the forecast and the junction check,
+      // not the IDM (which would stop us behind a car that is about to clear our path).
+      if (a.kind == ActorKind::Vehicle && hd > kLeaderMaxHeadingDiff && a.speed > kCrossingMovingSpeed) continue;
+      double v_lead = (a.speed > 0.05 && hd < kLeaderMaxHeadingDiff) ? std::max(0.0, v_par) : 0.0;
+      if (static_like) add(ConstraintKind::Obstacle, a.id, f.s_min, 0.0, true, kObstacleS0, kObstacleT);
+      else add(kind_of(a), a.id, f.s_min, v_lead, true, kLeaderS0, kLeaderT);
+      continue;
+    }
+    if (is_vru(a) && a.speed > 0.05) {
+      for (int k = 1; k <= kFutureSteps; ++k) {
+        const FrenetBox fk = path.frenet(actor_box_at(a, k * kFutureDt));
+        if (fk.lat_min < w && fk.lat_max > -w && fk.s_min > s_ego && fk.s_min < s_ego + kActorRange) {
+          add(kind_of(a), a.id, fk.s_min, 0.0, true, kLeaderS0, kLeaderT);
+          break;
+        }
+      }
+    }
+  }
+
+  // Traffic lights governing our lanes.
+  for (const TrafficLightState& light : S.lights) {
+    if (light.color != SignalColor::Red && light.color != SignalColor::Yellow) continue;
+    for (const StopLine& sl : light.stop_lines) {
+      const auto pr = path.project(sl.point);
+      if (pr.distance > sl.lane_width) continue;
+      if (std::abs(wrap_angle(std::atan2(sl.forward.y(), sl.forward.x()) - pr.heading)) > kSignalMaxHeadingDiff) continue;
+      if (pr.s - s_ego > kSignalLookahead || pr.s < s_ego - hl - 1.0) continue;
+      if (!path_has_lane_near(path, pr.s - 0.5, sl.lane_id, 2.0)) continue;
+      const double front_to_line = pr.s - (s_ego + hl);
+      bool stop = light.color == SignalColor::Red;
+      if (light.color == SignalColor::Yellow) {
+        double d = front_to_line - 0.5;
+        stop = d > 0 && v * v / (2.0 * d) <= kYellowMaxDecel;
+      }
+      if (stop && front_to_line < 0) {
+        // The front is over the line: stop only if the tail still stays behind it.
+        double d_stop = v * v / (2.0 * max_decel);
+        stop = (s_ego - hl) + d_stop < pr.s - 0.2;
+        if (stop) add(ConstraintKind::RedLight, light.id, s_ego + hl + d_stop, 0.0, true, 0.0, 0.0);
+        continue;
+      }
+      if (stop) add(ConstraintKind::RedLight, light.id, pr.s, 0.0, false, kRedLightS0, kRedLightT);
+    }
+  }
+
+  // Stop signs on our route: stop, stand a moment, then go; never twice for the same sign.
+  for (const StopSign& sg : S.stop_signs) {
+    if (stops_served_.count(sg.id)) continue;
+    const auto pr = path.project(sg.trigger_center);
+    if (pr.distance > kStopSignLateral) continue;
+    if (!path_has_lane_near(path, pr.s, sg.lane_id, 3.0)) continue;
+    const double d = pr.s - s_ego;
+    if (d > kSignalLookahead) continue;
+    if (d < -kStopSignServeDistance) {  // behind us already: nothing left to do for it
+      stops_served_.insert(sg.id);
+      continue;
+    }
+    if (v < kStopSignStopSpeed && std::abs(d) < kStopSignServeDistance) {
+      double& held = stop_hold_[sg.id];
+      held += dt;
+      if (held >= kStopSignHold) {
+        stops_served_.insert(sg.id);
+        continue;
+      }
+    } else {
+      stop_hold_[sg.id] = 0.0;
+    }
+    add(ConstraintKind::StopSign, sg.id, pr.s, 0.0, false, kStopSignS0, kStopSignT);
+  }
+
+  // Wait well behind a blocked site, so that a lane shift has room when it frees.
+  if (shift.wait_route_s)
+    add(ConstraintKind::Wait, shift.wait_id, path.path_s_of_route_s(*shift.wait_route_s), 0.0, true, kOvertakeStopGap,
+        kObstacleT);
+
+  SpeedPlanInput spi;
+  spi.s0 = s_ego;
+  spi.v0 = v;
+  spi.half_length = hl;
+  spi.cap = &cap;
+  spi.max_accel = kPlanMaxAccel;
+  spi.max_decel = max_decel;
+  spi.comfort_decel = kPlanComfortDecelDry * grip;
+  spi.horizon = kSpeedPoints * kFutureDt;
+  spi.dt = kRolloutDt;
+
+  // The brisk alternative: the car's own acceleration and more lateral acceleration in the
+  // bend, for taking a gap in a stream or clearing a junction (latched until past the junction).
+  SpeedCap cap_brisk;
+  cap_brisk.build(path, cruise, kBriskLateralAccel * grip, kCurveApproachDecel);
+  SpeedPlanInput spi_brisk = spi;
+  spi_brisk.cap = &cap_brisk;
+  spi_brisk.max_accel = kBriskAccel;
+  const bool ego_in_junction = path.in_junction(path.index_at(s_ego)) || path.in_junction(path.index_at(s_ego + hl));
+  if (brisk_ && !ego_in_junction && !path.in_junction(path.index_at(std::max(0.0, s_ego - kJunctionExitCheck))) &&
+      !junction_ahead_)
+    brisk_ = false;
+  junction_ahead_ = false;
+
+  // --- 5. Junction conflict check: do not enter while a forecast conflict exists. ---
+  if (settings_.junction_check) {
+    size_t i_front = path.index_at(s_ego + hl);
+    size_t i_entry = path.size();
+    bool inside = path.in_junction(path.index_at(s_ego)) || path.in_junction(i_front);
+    if (!inside)
+      for (size_t i = i_front; i < path.size(); ++i)
+        if (path.in_junction(i)) {
+          i_entry = i;
+          break;
+        }
+    if (!inside && i_entry < path.size() && path.s(i_entry) - (s_ego + hl) < kJunctionCheckDistance) {
+      const double s_entry = path.s(i_entry);
+      size_t i_exit = i_entry;
+      while (i_exit + 1 < path.size() && path.in_junction(i_exit)) ++i_exit;
+      const double s_exit = path.s(i_exit);
+      junction_ahead_ = true;
+      // Actors that take part: moving vehicles and cyclists that are not our leader or follower
+      // and will not stop at a red light before the junction.
+      std::vector<size_t> cand;
+      for (size_t k = 0; k < actors.size(); ++k) {
+        const ActorState& a = actors[k];
+        if (a.kind != ActorKind::Vehicle && a.kind != ActorKind::Bicycle) continue;
+        if (a.speed < kJunctionMovingSpeed) continue;
+        if ((a.box.center - ego.position).norm() > kActorRange) continue;
+        const FrenetBox f = path.frenet(a.box);
+        const double path_yaw = path.line().heading_at(f.s_center);
+        const double hd = std::abs(wrap_angle(a.box.yaw - path_yaw));
+        const bool in_corr = f.lat_min < hw + kCorridorMarginVehicle && f.lat_max > -(hw + kCorridorMarginVehicle);
+        if (in_corr && hd < kSameDirMaxHeading && f.s_center < s_entry) continue;  // leader / follower on our lane
+        bool stops = false;
+        if (S.lanes) {
+          auto q = S.lanes->nearest_aligned(a.box.center, a.box.yaw, kSameDirMaxHeading);
+          if (q.found() && !S.lanes->lane(q.lane).in_junction) {
+            const std::string& lid = S.lanes->lane(q.lane).id;
+            for (const auto& light : S.lights) {
+              if (light.color != SignalColor::Red && light.color != SignalColor::Yellow) continue;
+              for (const auto& sl : light.stop_lines) {
+                if (sl.lane_id != lid) continue;
+                double d_line = (sl.point - a.box.center).dot(sl.forward) - a.box.half_length;
+                if (d_line > a.speed * a.speed / (2.0 * kRedLightStopDecel)) stops = true;
+              }
+            }
+          }
+        }
+        if (!stops) cand.push_back(k);
+      }
+      // Margins: a space margin around the ego and a time tolerance on the others' forecasts;
+      // after waiting kJunctionPatience seconds at the entry, tighter ones (a smaller gap is
+      // accepted, as drivers do).
+      // Once a gap is taken, the following checks only look for a real collision (no margins),
+      // so the decision does not flip-flop while the car gets going.
+      const bool committed = gap_taken_ >= 0.0 && S.time - gap_taken_ < kJunctionCommitTime;
+      const bool impatient = junction_wait_ > kJunctionPatience;
+      const double jhl = hl + (committed ? kJunctionMarginLongCommitted
+                                         : impatient ? kJunctionMarginLongTight : kJunctionMarginLong);
+      const double jhw = hw + (committed ? 0.0 : kJunctionMarginLat);
+      const double tb = committed ? 0.0 : impatient ? kJunctionTimeBufferTight : kJunctionTimeBuffer;
+      std::vector<char> cand_cv(actors.size(), 0);
+      for (size_t k : cand) cand_cv[k] = leaves_its_lane(actors[k]);
+      // The ego going now: without the constraints of the actors under test.
+      std::vector<SpeedConstraint> jcons;
+      for (const auto& c : cons)
+        if (std::none_of(cand.begin(), cand.end(), [&](size_t k) { return actors[k].id == c.id; })) jcons.push_back(c);
+      auto find_conflict = [&](const SpeedPlanInput& base_in, double* when) -> std::string {
+        SpeedPlanInput jin = base_in;
+        jin.horizon = kJunctionHorizon;
+        SpeedProfile jp = plan_speed(jin, jcons);
+        for (double t = kJunctionSampleDt; t <= kJunctionHorizon + 1e-9; t += kJunctionSampleDt) {
+          const double se = jp.s_at(t);
+          if (se + hl < s_entry - 1.0) continue;
+          if (se - hl > s_exit + kJunctionExitCheck) break;
+          Pose2 pe = path.pose_at(se);
+          OrientedBox eb{pe.p, pe.yaw, jhl, jhw};
+          for (size_t k : cand)
+            for (double dt_b : {0.0, -0.5 * tb, 0.5 * tb, -tb, tb})
+              if (boxes_overlap(eb, actor_box_at(actors[k], std::max(0.0, t + dt_b))) ||
+                  (cand_cv[k] && boxes_overlap(eb, actor_box_cv(actors[k], std::max(0.0, t + dt_b))))) {
+                *when = t;
+                return actors[k].id;
+              }
+        }
+        return "";
+      };
+      double conflict_t = 0.0;
+      std::string conflict = find_conflict(brisk_ ? spi_brisk : spi, &conflict_t);
+      if (!conflict.empty() && !brisk_) {
+        double tb_when = 0.0;
+        if (find_conflict(spi_brisk, &tb_when).empty()) {
+          brisk_ = true;  // the gap is there for a brisk start
+          conflict.clear();
+        }
+      }
+      if (conflict.empty()) {
+        if (!committed && v < kJunctionMovingSpeed && junction_wait_ > 0.0) gap_taken_ = S.time;
+      } else {
+        gap_taken_ = -1.0;
+      }
+      if (!conflict.empty()) {
+        const double d = s_entry - (s_ego + hl) - kJunctionStopS0;
+        if (d > 0 && (v < 0.5 || v * v / (2.0 * d) <= kJunctionMaxStopDecel)) {
+          add(ConstraintKind::Junction, conflict, s_entry, 0.0, true, kJunctionStopS0, kObstacleT);
+          dbg.junction_conflict = conflict;
+          dbg.junction_t = conflict_t;
+        }
+      }
+    }
+  }
+
+  // Time spent waiting at a junction entry (standing, held by the check).
+  // Time spent standing before this junction's entry; it ends once we are in the junction.
+  if (!junction_ahead_) junction_wait_ = 0.0, gap_taken_ = -1.0;
+  else if (v < kJunctionMovingSpeed) junction_wait_ += dt;
+
+  dbg.junction_wait = junction_wait_;
+
+  // --- 6. Speed plan and collision forecast. ---
+  const SpeedPlanInput& plan_in = brisk_ ? spi_brisk : spi;
+  SpeedProfile prof = plan_speed(plan_in, cons);
+  dbg.brisk = brisk_;
+  if (settings_.forecast) {
+    // Safety margins grow with speed: manoeuvring slowly past a parked car needs less room.
+    const double fm_scale = std::clamp(v / kForecastMarginFullSpeed, kForecastMarginMinScale, 1.0);
+    const double fm_long = kForecastMarginLong * fm_scale, fm_lat = kForecastMarginLat * fm_scale;
+    std::vector<char> ignored(actors.size(), 0);
+    for (int iter = 0; iter <= kForecastIterations; ++iter) {
+      auto samples = rollout_ego(path, ego, prof, kForecastHorizon, kForecastDt, kEgoMaxSteer);
+      auto hit = first_collision(samples, ego, actors, fm_long, fm_lat,
+                                 [&](size_t i) { return !ignored[i]; });
+      if (!hit) break;
+      const ActorState& a = actors[hit->actor];
+      if (hit->rel.x() < -kForecastRearFactor * hl) {  // it runs into us from behind
+        ignored[hit->actor] = 1;
+        --iter;
+        continue;
+      }
+      dbg.forecast_hit = a.id;
+      dbg.forecast_t = hit->t;
+      dbg.forecast_rel = hit->rel;
+      if (iter == kForecastIterations) {
+        prof = brake_profile(s_ego, v, max_decel, spi.horizon, spi.dt);
+        dbg.hard_brake = true;
+        break;
+      }
+      // Inside a junction, stopping may leave us in a crossing stream's way: clear it briskly if
+      // that avoids the contact.
+      if (ego_in_junction && iter == 0 && a.kind != ActorKind::Static && a.kind != ActorKind::Pedestrian) {
+        SpeedProfile fast = plan_speed(spi_brisk, cons);
+        auto fs = rollout_ego(path, ego, fast, kForecastHorizon, kForecastDt, kEgoMaxSteer);
+        if (!first_collision(fs, ego, actors, fm_long, fm_lat,
+                             [&](size_t i) { return !ignored[i]; })) {
+          prof = fast;
+          brisk_ = true;
+          dbg.brisk = true;
+          break;
+        }
+      }
+      add(ConstraintKind::Forecast, a.id, std::max(hit->s_ego + hl, s_ego + hl + 0.01), 0.0, true, kForecastStopS0,
+          kObstacleT);
+      prof = plan_speed(plan_in, cons);
+    }
+  }
+  if (prof.limited) dbg.limiting = fmt::format("{}:{}", to_string(prof.limiting_kind), prof.limiting_id);
+  dbg.constraints = static_cast<int>(cons.size());
+
+  // --- 7. The plan and the control. ---
+  AgentOutput out;
+  Plan plan;
+  const Pose2 ep = ego.pose();
+  for (int k = 0; k < kRoutePoints; ++k) plan.route[k] = ep.to_local(path.line().at(s_ego + (k + 1)));
+  auto samples = rollout_ego(path, ego, prof, kSpeedPoints * kFutureDt, kRolloutDt, kEgoMaxSteer);
+  const int per = static_cast<int>(std::lround(kFutureDt / kRolloutDt));
+  for (int k = 0; k < kSpeedPoints; ++k)
+    plan.speed[k] = ep.to_local(samples[std::min(samples.size() - 1, static_cast<size_t>((k + 1) * per))].pose.p);
+  out.control = controller_.step(plan, v);
+  out.plan = plan;
+  debug_ = dbg;
+  (void)frame;
+  (void)cum;
+  return out;
+}
+
+}  // namespace cvla

@@ -1,0 +1,99 @@
+// `expert`: the privileged rule-based driver, in the spirit of PDM-Lite. It sees the whole
+// PrivilegedSnapshot and plans in the engine's plan format, so its plans are the ground truth
+// for training and for the critic; engine/controller.h drives the car from that plan.
+//
+// Each step:
+//  1. Route following: the ego's place on the dense route; the path = the route around it,
+//     shifted sideways where the lane-shift planner decided to leave the lane (obstacles, the
+//     oncoming lane when the overtake span is clear, an emergency vehicle from behind).
+//  2. Target speed: 0.72 x the lane's speed limit, capped in junctions (64 km/h), in bends
+//     (lateral acceleration) and while overtaking (50 km/h).
+//  3. Obstacles for the IDM (PDM-Lite's parameters): leading vehicles, pedestrians and cyclists in
+//     the ego's corridor (cyclists and pedestrians also when their forecast boxes enter it), red
+//     lights (and yellow ones it can stop for), stop signs until served (standing < 0.05 m/s
+//     within 3 m of the sign for 0.5 s, then never again for that sign), junctions with a forecast
+//     conflict, a wait point well behind a blocked site. The IDM is integrated over 2.5 s: the
+//     speed plan.
+//  4. Collision forecast: a kinematic bicycle rolls the ego's box along the plan for 2 s at
+//     20 Hz against every actor's forecast box (ground-truth futures where present, else constant
+//     velocity); a hit adds a stop before the point of contact and the plan is redone; after
+//     kForecastIterations the plan brakes hard. Hits from behind are not the ego's to avoid.
+//  5. Plan: 20 route points at 1..20 m along the path; 10 speed points = the bicycle rollout of
+//     the speed plan at 0.25..2.5 s. Control = PlanController(plan, speed).
+//
+// Settings (agent.<key>=<value>; an unknown key fails setup):
+//   speed          cap on the cruise target, m/s (default none)
+//   target_ratio   share of the speed limit to cruise at (default 0.72)
+//   lane_shift     on|off (default on)
+//   forecast       on|off: the collision forecast (default on)
+//   junction_check on|off (default on)
+#pragma once
+#include <map>
+#include <set>
+#include <string>
+
+#include "core/agent.h"
+#include "engine/controller.h"
+#include "engine/expert/lane_shift.h"
+#include "engine/expert/local_path.h"
+#include "engine/expert/speed_planner.h"
+
+namespace cvla {
+
+struct ExpertSettings {
+  double speed_cap = 1e9;
+  double target_ratio = 0.72;
+  bool lane_shift = true;
+  bool forecast = true;
+  bool junction_check = true;
+};
+
+// What the expert decided on its last step (tests, logs, the report).
+struct ExpertDebug {
+  size_t route_index = 0;
+  double route_s = 0.0;
+  double target_speed = 0.0;
+  std::string limiting;          // "<kind>:<id>" of the constraint that set the first step, or ""
+  std::string shift_state;       // none | blocked | nudge | shift_same | shift_oncoming | ev_yield | ev_no_lane
+  std::string shift_reason;      // why the candidate shifts were turned down
+  std::string forecast_hit;      // actor id of the last forecast hit, or ""
+  double forecast_t = 0.0;       // its time (s from now)
+  Vec2 forecast_rel = Vec2::Zero();  // the actor in the ego frame at that time
+  bool hard_brake = false;       // the forecast ended in the emergency profile
+  bool brisk = false;            // planning with the brisk acceleration
+  std::string junction_conflict; // actor id that holds the ego before a junction, or ""
+  double junction_t = 0.0;       // when (s from now) the conflict would happen
+  double junction_wait = 0.0;    // s held at this junction so far
+  int constraints = 0;
+};
+
+class ExpertAgent : public Agent {
+ public:
+  ExpertAgent();
+  std::string name() const override { return "expert"; }
+  Status setup(const AgentContext& ctx) override;
+  Result<AgentOutput> step(const SensorFrame& frame, const PrivilegedSnapshot* priv) override;
+  bool wants_privileged() const override { return true; }
+  const ExpertDebug& debug() const { return debug_; }
+  const ExpertSettings& settings() const { return settings_; }
+
+ private:
+  void track(const EgoState& ego);
+
+  const DenseRoute* route_ = nullptr;
+  ExpertSettings settings_;
+  PlanController controller_;
+  expert::LaneShiftPlanner shifter_;
+  size_t index_ = 0;
+  bool tracked_ = false;
+  double last_time_ = -1.0;
+  std::set<std::string> stops_served_;
+  std::map<std::string, double> stop_hold_;  // sign id -> seconds standing at it
+  double junction_wait_ = 0.0;               // s held before the current junction
+  bool brisk_ = false;                       // taking a gap / clearing a junction briskly
+  double gap_taken_ = -1.0;                  // time a gap at the junction was accepted, or -1
+  bool junction_ahead_ = false;              // a junction entry was checked last step
+  ExpertDebug debug_;
+};
+
+}  // namespace cvla

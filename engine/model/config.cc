@@ -1,0 +1,249 @@
+#include "engine/model/config.h"
+
+#include <cmath>
+#include <sstream>
+
+#include "engine/model/tokenizer.h"
+
+namespace cvla::model {
+
+namespace {
+
+int out_size(int in, int k, int s) { return (in + 2 * (k / 2) - k) / s + 1; }
+
+template <typename T>
+void get(const nlohmann::json& j, const char* key, T& out, std::string& err) {
+  if (!err.empty()) return;
+  auto it = j.find(key);
+  if (it == j.end()) {
+    err = std::string("model config: missing key '") + key + "'";
+    return;
+  }
+  try {
+    out = it->get<T>();
+  } catch (const std::exception&) {
+    err = std::string("model config: key '") + key + "' has the wrong type";
+  }
+}
+
+std::string value_text(const nlohmann::json& v) { return v.is_string() ? v.get<std::string>() : v.dump(); }
+
+}  // namespace
+
+int ModelConfig::vis_h() const {
+  int h = image_height;
+  for (size_t i = 0; i < conv_kernels.size(); ++i) h = out_size(h, conv_kernels[i], conv_strides[i]);
+  return h;
+}
+
+int ModelConfig::vis_w() const {
+  int w = image_width;
+  for (size_t i = 0; i < conv_kernels.size(); ++i) w = out_size(w, conv_kernels[i], conv_strides[i]);
+  return w;
+}
+
+Status ModelConfig::finalize() {
+  const auto& tk = Tokenizer::get();
+  if (vocab_size == 0) vocab_size = tk.size();
+  if (tokenizer.empty()) tokenizer = tk.version();
+  auto bad = [](const std::string& m) { return Status::error("model config: " + m); };
+  if (image_height < 8 || image_width < 8) return bad("image size must be at least 8x8");
+  if (conv_kernels.size() != conv_channels.size() + 1 || conv_strides.size() != conv_kernels.size())
+    return bad("conv_kernels and conv_strides need one entry per layer (conv_channels + 1)");
+  for (size_t i = 0; i < conv_kernels.size(); ++i) {
+    if (conv_kernels[i] < 1 || conv_strides[i] < 1) return bad("conv kernels and strides must be >= 1");
+    if (i < conv_channels.size() && conv_channels[i] < 1) return bad("conv channels must be >= 1");
+  }
+  if (vis_h() < 1 || vis_w() < 1) return bad("the conv stack reduces the image to nothing");
+  if (d_model < 8 || n_heads < 1 || d_model % n_heads != 0) return bad("d_model must be a multiple of n_heads");
+  if (n_layers < 1 || d_ff < 1) return bad("n_layers and d_ff must be >= 1");
+  if (n_targets < 1 || state_hidden < 1 || head_hidden < 1) return bad("n_targets, state_hidden, head_hidden must be >= 1");
+  if (route_queries < 1 || kRoutePoints % route_queries != 0) return bad("route_queries must divide 20");
+  if (speed_queries < 1 || kSpeedPoints % speed_queries != 0) return bad("speed_queries must divide 10");
+  if (lora_rank < 1 || !(lora_alpha > 0)) return bad("lora_rank and lora_alpha must be positive");
+  if (enc_hidden1 < 1 || enc_hidden2 < 1 || adaptor_hidden < 1) return bad("encoder/adaptor widths must be >= 1");
+  if (max_text_tokens < 8 || max_text_tokens > 512) return bad("max_text_tokens must be in 8..512");
+  if (vocab_size != tk.size() || tokenizer != tk.version())
+    return bad("built for tokenizer " + tokenizer + " (" + std::to_string(vocab_size) +
+               " tokens), this build has " + tk.version() + " (" + std::to_string(tk.size()) + ")");
+  return Status::ok();
+}
+
+nlohmann::json ModelConfig::to_json() const {
+  return nlohmann::json{{"image_height", image_height},   {"image_width", image_width},
+                        {"conv_channels", conv_channels}, {"conv_kernels", conv_kernels},
+                        {"conv_strides", conv_strides},   {"d_model", d_model},
+                        {"n_heads", n_heads},             {"n_layers", n_layers},
+                        {"d_ff", d_ff},                   {"n_targets", n_targets},
+                        {"state_hidden", state_hidden},   {"route_queries", route_queries},
+                        {"speed_queries", speed_queries}, {"head_hidden", head_hidden},
+                        {"lora_rank", lora_rank},         {"lora_alpha", lora_alpha},
+                        {"enc_hidden1", enc_hidden1},     {"enc_hidden2", enc_hidden2},
+                        {"adaptor_hidden", adaptor_hidden}, {"max_text_tokens", max_text_tokens},
+                        {"target_scale", target_scale},   {"speed_scale", speed_scale},
+                        {"plan_scale", plan_scale},       {"vocab_size", vocab_size},
+                        {"tokenizer", tokenizer}};
+}
+
+Result<ModelConfig> ModelConfig::from_json(const nlohmann::json& j) {
+  if (!j.is_object()) return Status::error("model config: not a JSON object");
+  ModelConfig c;
+  std::string err;
+  get(j, "image_height", c.image_height, err);
+  get(j, "image_width", c.image_width, err);
+  get(j, "conv_channels", c.conv_channels, err);
+  get(j, "conv_kernels", c.conv_kernels, err);
+  get(j, "conv_strides", c.conv_strides, err);
+  get(j, "d_model", c.d_model, err);
+  get(j, "n_heads", c.n_heads, err);
+  get(j, "n_layers", c.n_layers, err);
+  get(j, "d_ff", c.d_ff, err);
+  get(j, "n_targets", c.n_targets, err);
+  get(j, "state_hidden", c.state_hidden, err);
+  get(j, "route_queries", c.route_queries, err);
+  get(j, "speed_queries", c.speed_queries, err);
+  get(j, "head_hidden", c.head_hidden, err);
+  get(j, "lora_rank", c.lora_rank, err);
+  get(j, "lora_alpha", c.lora_alpha, err);
+  get(j, "enc_hidden1", c.enc_hidden1, err);
+  get(j, "enc_hidden2", c.enc_hidden2, err);
+  get(j, "adaptor_hidden", c.adaptor_hidden, err);
+  get(j, "max_text_tokens", c.max_text_tokens, err);
+  get(j, "target_scale", c.target_scale, err);
+  get(j, "speed_scale", c.speed_scale, err);
+  get(j, "plan_scale", c.plan_scale, err);
+  get(j, "vocab_size", c.vocab_size, err);
+  get(j, "tokenizer", c.tokenizer, err);
+  if (!err.empty()) return Status::error(err);
+  auto known = c.to_json();
+  for (auto it = j.begin(); it != j.end(); ++it)
+    if (!known.contains(it.key())) return Status::error("model config: unknown key '" + it.key() + "'");
+  return c;
+}
+
+Status ModelConfig::set(const std::string& key, const std::string& value) {
+  auto j = to_json();
+  if (!j.contains(key)) return Status::error("model config: unknown key '" + key + "'");
+  auto& slot = j[key];
+  try {
+    if (slot.is_array()) {
+      std::vector<int> v;
+      std::stringstream ss(value);
+      std::string part;
+      while (std::getline(ss, part, ',')) v.push_back(std::stoi(part));
+      slot = v;
+    } else if (slot.is_string()) {
+      slot = value;
+    } else if (slot.is_number_float()) {
+      slot = std::stod(value);
+    } else {
+      size_t used = 0;
+      int v = std::stoi(value, &used);
+      if (used != value.size()) throw std::invalid_argument(value);
+      slot = v;
+    }
+  } catch (const std::exception&) {
+    return Status::error("model config: bad value '" + value + "' for " + key);
+  }
+  auto c = from_json(j);
+  if (!c) return c.status();
+  *this = *c;
+  return Status::ok();
+}
+
+std::string ModelConfig::diff(const ModelConfig& other) const {
+  auto a = to_json(), b = other.to_json();
+  for (auto it = a.begin(); it != a.end(); ++it)
+    if (*it != b[it.key()]) return it.key() + " " + value_text(*it) + " vs " + value_text(b[it.key()]);
+  return "";
+}
+
+FlopsEstimate estimate_flops(const ModelConfig& c, int text_tokens) {
+  FlopsEstimate f;
+  f.text_tokens = text_tokens;
+  const double d = c.d_model;
+  // Vision.
+  int h = c.image_height, w = c.image_width, cin = 3;
+  for (size_t i = 0; i < c.conv_kernels.size(); ++i) {
+    int k = c.conv_kernels[i], s = c.conv_strides[i];
+    h = out_size(h, k, s), w = out_size(w, k, s);
+    int cout = i < c.conv_channels.size() ? c.conv_channels[i] : c.d_model;
+    f.vision += 2.0 * h * w * cout * cin * k * k;
+    cin = cout;
+  }
+  const double sh = c.state_hidden;
+  double state = 2.0 * c.state_tokens() * (3 * sh + sh * sh + sh * d);
+  // Backbone: `n` new tokens whose keys/values follow `past` cached ones (causal).
+  auto backbone = [&](double n, double past) {
+    double lin = 2.0 * n * (4 * d * d + 2 * d * c.d_ff);
+    double keys = n * past + n * (n + 1) / 2;  // sum of attended key counts
+    return c.n_layers * (lin + 2.0 * 2.0 * keys * d);
+  };
+  const int ctx = c.visual_tokens() + c.state_tokens();
+  const int nq = c.route_queries + c.speed_queries;
+  double heads = 2.0 * c.route_queries * (d * c.head_hidden + c.head_hidden * 2.0 * kRoutePoints / c.route_queries) +
+                 2.0 * c.speed_queries * (d * c.head_hidden + c.head_hidden * 2.0 * kSpeedPoints / c.speed_queries);
+  f.stage1 = f.vision + state + backbone(ctx + 1 + nq, 0) + heads;
+  const int na = kRoutePoints + kSpeedPoints;
+  double enc = 2.0 * na * (2 * c.enc_hidden1 + double(c.enc_hidden1) * c.enc_hidden2 + c.enc_hidden2 * d);
+  double ah = c.adaptor_hidden;
+  double adaptor = 2.0 * na * (d * 2 * ah + 2 * ah * ah + ah * 2);
+  const double prefix = ctx + 1 + na;
+  const double text = text_tokens + 2;  // BOS .. EOS
+  double lm = 2.0 * text * d * c.vocab_size;
+  f.critic = enc + backbone(prefix + text + na, 0) + lm + adaptor;
+  f.implicit_critic = enc + backbone(prefix + na, 0) + adaptor;
+  return f;
+}
+
+const char* to_string(CriticMode m) {
+  switch (m) {
+    case CriticMode::None: return "stage1";
+    case CriticMode::Language: return "critic";
+    case CriticMode::Implicit: return "implicit";
+  }
+  return "?";
+}
+
+Result<EngineSettings> EngineSettings::from_map(const std::map<std::string, std::string>& kv) {
+  EngineSettings s;
+  auto bad = [](const std::string& k, const std::string& v, const std::string& want) {
+    return Status::error("setting " + k + "=" + v + ": expected " + want);
+  };
+  for (const auto& [k, v] : kv) {
+    try {
+      size_t used = 0;
+      if (k == "mode") {
+        if (v == "stage1") s.mode = CriticMode::None;
+        else if (v == "critic") s.mode = CriticMode::Language;
+        else if (v == "implicit") s.mode = CriticMode::Implicit;
+        else return bad(k, v, "stage1, critic or implicit");
+      } else if (k == "steps") {
+        s.refine_steps = std::stoi(v, &used);
+        if (used != v.size() || s.refine_steps < 1 || s.refine_steps > 16) return bad(k, v, "an integer in 1..16");
+      } else if (k == "noise") {
+        s.noise_sigma = std::stod(v, &used);
+        if (used != v.size() || !(s.noise_sigma >= 0) || !std::isfinite(s.noise_sigma)) return bad(k, v, "a sigma >= 0 (m)");
+      } else if (k == "noise_seed") {
+        s.noise_seed = std::stoull(v, &used);
+        if (used != v.size()) return bad(k, v, "an unsigned integer");
+      } else if (k == "decode") {
+        if (v == "constrained") s.constrained = true;
+        else if (v == "free") s.constrained = false;
+        else return bad(k, v, "constrained or free");
+      } else if (k == "kv_cache") {
+        if (v == "true" || v == "1") s.kv_cache = true;
+        else if (v == "false" || v == "0") s.kv_cache = false;
+        else return bad(k, v, "true or false");
+      } else if (k == "max_text") {
+        s.max_text_tokens = std::stoi(v, &used);
+        if (used != v.size() || s.max_text_tokens < 1) return bad(k, v, "a positive integer");
+      }
+    } catch (const std::exception&) {
+      return bad(k, v, "a number");
+    }
+  }
+  return s;
+}
+
+}  // namespace cvla::model

@@ -1,0 +1,102 @@
+// The compact CriticVLA's architecture (ModelConfig), the per-call inference settings
+// (EngineSettings) and what one inference returns (EngineOutput). No libtorch here, so the agent,
+// the apps and the trainer's options can use these without paying libtorch's compile cost.
+#pragma once
+#include <array>
+#include <cstdint>
+#include <map>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "core/scene.h"
+#include "core/status.h"
+
+namespace cvla::model {
+
+// Everything that fixes the shapes of the weights. Stored in every checkpoint; a checkpoint loads
+// only into the same ModelConfig (compared field by field, the first difference is the message).
+struct ModelConfig {
+  // Vision encoder: the front image is area-resized to image_height x image_width, then a stack of
+  // stride-s convolutions (ReLU between) whose last layer outputs d_model channels; every cell of
+  // the final grid is a visual token.
+  int image_height = 64, image_width = 128;
+  std::vector<int> conv_channels = {24, 48};  // hidden layers; one more layer maps to d_model
+  std::vector<int> conv_kernels = {5, 3, 3};  // one per layer (conv_channels.size() + 1)
+  std::vector<int> conv_strides = {4, 2, 2};
+  // The causal transformer ("the LLM"): pre-norm blocks, GELU feed-forward.
+  int d_model = 64, n_heads = 4, n_layers = 2, d_ff = 128;
+  // Waypoint input adaptor (3-layer ReLU MLP): one state token per target point, one for speed.
+  int n_targets = 2, state_hidden = 64;
+  // Stage-1 trajectory queries; each route query yields 20/route_queries points (cumulative
+  // deltas), each speed query 10/speed_queries points.
+  int route_queries = 10, speed_queries = 5, head_hidden = 64;
+  // Stage-2 critic: LoRA on every backbone linear layer, the delta waypoint/speed encoders
+  // (2 -> enc_hidden1 -> enc_hidden2 -> d), the DeltaAdaptor (d -> 2h -> h -> 2, SiLU).
+  int lora_rank = 8;
+  double lora_alpha = 16.0;
+  int enc_hidden1 = 256, enc_hidden2 = 512, adaptor_hidden = 256;
+  int max_text_tokens = 48;  // critique tokens between BOS and EOS
+  // Input scales (inputs are multiplied by these).
+  double target_scale = 0.05, speed_scale = 0.1, plan_scale = 0.1;
+  // The tokenizer's vocabulary (size and version) the language head was built for.
+  int vocab_size = 0;          // 0: take the current tokenizer's
+  std::string tokenizer = "";  // "": take the current tokenizer's
+
+  // Fills vocab_size/tokenizer when unset and checks the combination; one-line error.
+  Status finalize();
+  int vis_h() const;
+  int vis_w() const;
+  int visual_tokens() const { return vis_h() * vis_w(); }
+  int state_tokens() const { return n_targets + 1; }
+
+  nlohmann::json to_json() const;
+  static Result<ModelConfig> from_json(const nlohmann::json& j);
+  // Applies "key=value" overrides (keys as in to_json; lists as 24,48). Unknown key -> error.
+  Status set(const std::string& key, const std::string& value);
+  // "" when equal, else "d_model 96 vs 64" for the first differing field (this vs other).
+  std::string diff(const ModelConfig& other) const;
+};
+
+// Analytic FLOPs (2 x multiply-adds of the matrix products and convolutions) of one inference.
+struct FlopsEstimate {
+  double vision = 0;  // the convolution stack
+  double stage1 = 0;  // the whole Stage-1 pass, vision included
+  double critic = 0;  // one language critic step with `text_tokens` critique tokens (no vision)
+  double implicit_critic = 0;  // one implicit critic step
+  int text_tokens = 0;
+};
+FlopsEstimate estimate_flops(const ModelConfig& c, int text_tokens);
+
+enum class CriticMode { None, Language, Implicit };
+const char* to_string(CriticMode m);
+
+struct EngineSettings {
+  CriticMode mode = CriticMode::Language;  // None = Stage-1 only
+  int refine_steps = 1;                    // A_k = C(A_(k-1)), k steps
+  double noise_sigma = 0.0;                // Gaussian noise (m) added to A0 before the critic
+  uint64_t noise_seed = 0;                 // noise stream: derived from this and the frame's step
+  bool constrained = true;  // template tokens forced, decisions masked to the grammar's choices
+  bool kv_cache = true;     // false: recompute the whole sequence for every token (for tests)
+  int max_text_tokens = 0;  // 0: the config's
+
+  // From agent/campaign settings: mode=stage1|critic|implicit, steps=K, noise=SIGMA,
+  // noise_seed=N, decode=constrained|free, kv_cache=true|false, max_text=N. Unknown keys are
+  // left alone (the agent has its own); bad values -> one-line error.
+  static Result<EngineSettings> from_map(const std::map<std::string, std::string>& kv);
+};
+
+struct EngineOutput {
+  Plan rough;                       // A0 (Stage-1), before any noise
+  std::vector<Plan> refined;        // A1..Ak (empty for Stage-1 only)
+  std::vector<std::string> critiques;  // one per refinement step ("" in implicit mode)
+  std::vector<bool> well_formed;       // per critique
+  int decode_steps = 0;     // backbone calls made while generating text (all steps)
+  int text_tokens = 0;      // critique tokens generated (all steps, BOS/EOS excluded)
+  double stage1_ms = 0, critic_ms = 0;
+  const Plan& plan() const { return refined.empty() ? rough : refined.back(); }
+  std::string critique() const { return critiques.empty() ? std::string() : critiques.back(); }
+};
+
+}  // namespace cvla::model

@@ -1,0 +1,198 @@
+// The compact CriticVLA as a libtorch module (include only where tensors are needed: the model's
+// own TU, its tests, the trainer). The agent and apps use engine/model/engine.h instead.
+//
+// Sequences (one causal pre-norm transformer, shared by both stages; every token carries its own
+// learned slot embedding, so there is no global position table):
+//   Stage-1:  [visual tokens | state tokens (targets, speed) | stage-1 prompt | trajectory queries]
+//             query outputs -> route head / speed head (Linear-SiLU-Linear) -> cumulative deltas
+//             summed into 20 route points and 10 speed points (A0).
+//   Stage-2:  [visual | state | <critic> | A0 route tokens (20) | A0 speed tokens (10) |
+//              BOS critique... EOS | refinement queries (20 route + 10 speed)]
+//             with LoRA (W + alpha/r * B A) on every backbone linear layer; the language head
+//             (final norm + linear) reads the critique positions; the refinement query outputs go
+//             through the DeltaAdaptors as deltas added to A0 (A1 = A0 + dA).
+//   Implicit: the same without the critique ([... | <implicit> | A0 tokens | refinement queries]).
+// Visual and state tokens come from Stage-1's frozen encoders in both stages (no LoRA there), so a
+// critic step reuses them. Stage-1 weights live under "s1.", the critic's under "critic.".
+#pragma once
+#include <torch/torch.h>
+
+#include <optional>
+#include <vector>
+
+#include "engine/model/config.h"
+#include "engine/model/engine.h"
+#include "engine/model/tokenizer.h"
+
+namespace cvla::model {
+
+using torch::Tensor;
+
+// An MLP of Linear layers with one activation between them (none after the last).
+enum class Act { ReLU, SiLU };
+struct MlpImpl : torch::nn::Module {
+  MlpImpl(const std::vector<int64_t>& widths, Act act);
+  Tensor forward(Tensor x);
+  std::vector<torch::nn::Linear> layers;
+  Act act;
+};
+TORCH_MODULE(Mlp);
+
+// One pre-norm block's weights.
+struct BlockImpl : torch::nn::Module {
+  BlockImpl(int64_t d, int64_t d_ff);
+  Tensor ln1_w, ln1_b, qkv_w, qkv_b, out_w, out_b, ln2_w, ln2_b, fc1_w, fc1_b, fc2_w, fc2_b;
+};
+TORCH_MODULE(Block);
+
+// LoRA for one block: A (rank x in), B (out x rank; zero at init) for qkv, out, fc1, fc2.
+struct BlockLoraImpl : torch::nn::Module {
+  BlockLoraImpl(int64_t d, int64_t d_ff, int64_t rank);
+  Tensor qkv_A, qkv_B, out_A, out_B, fc1_A, fc1_B, fc2_A, fc2_B;
+};
+TORCH_MODULE(BlockLora);
+
+// The weights one backbone pass uses (the block's own, or merged with LoRA).
+struct LayerWeights {
+  Tensor ln1_w, ln1_b, qkv_w, qkv_b, out_w, out_b, ln2_w, ln2_b, fc1_w, fc1_b, fc2_w, fc2_b;
+};
+
+// Per-layer key/value cache, [B, heads, capacity, d_head]; `len` positions are filled.
+struct KVCache {
+  std::vector<Tensor> k, v;
+  int64_t len = 0;
+  void init(const ModelConfig& c, int64_t batch, int64_t capacity);
+};
+
+struct Stage1Impl : torch::nn::Module {
+  explicit Stage1Impl(const ModelConfig& c);
+  std::vector<torch::nn::Conv2d> convs;
+  Tensor vis_pos;     // [visual tokens, d]
+  Mlp state_adaptor;  // the waypoint input adaptor: 3 -> h -> h -> d, ReLU
+  Tensor state_type;  // [state tokens, d]
+  Tensor prompt;      // [1, d]
+  Tensor queries;     // [route_queries + speed_queries, d]
+  std::vector<Block> blocks;
+  Tensor lnf_w, lnf_b;
+  Mlp route_head, speed_head;  // d -> head_hidden -> 2*points_per_query, SiLU
+};
+TORCH_MODULE(Stage1);
+
+struct CriticImpl : torch::nn::Module {
+  explicit CriticImpl(const ModelConfig& c);
+  std::vector<BlockLora> lora;
+  Tensor tok_emb;   // [vocab, d]
+  Tensor text_pos;  // [max_text_tokens + 2, d] (BOS .. EOS)
+  Mlp route_enc, speed_enc;  // delta waypoint / speed encoders: 2 -> e1 -> e2 -> d, ReLU
+  Tensor a0_pos;             // [30, d]: slot of each A0 point
+  Tensor refine_queries;     // [30, d]: 20 route + 10 speed
+  Mlp route_delta, speed_delta;  // DeltaAdaptor: d -> 2h -> h -> 2, SiLU (last layer zero)
+  Tensor lm_w, lm_b;             // language head [vocab, d], [vocab]
+};
+TORCH_MODULE(Critic);
+
+// Batched inputs (training and tests); the engine builds the single-frame case itself.
+struct FrameBatch {
+  Tensor image;    // [B, 3, H, W] float, normalised to [-1, 1], BGR, model size
+  Tensor targets;  // [B, n_targets, 2] ego frame, metres
+  Tensor speed;    // [B] m/s
+};
+struct PlanBatch {
+  Tensor route;  // [B, 20, 2]
+  Tensor speed;  // [B, 10, 2]
+};
+struct TextBatch {
+  Tensor ids;  // [B, L] int64: BOS t1 .. tn EOS PAD..
+  Tensor len;  // [B] int64: n + 2
+};
+
+struct CriticForward {
+  Tensor logits;  // [B, L, vocab] at the text positions (undefined in implicit mode)
+  PlanBatch refined;
+  PlanBatch delta;
+};
+
+struct LossWeights {
+  double lang = 1.0, route = 1.0, speed = 1.0;
+};
+struct Losses {
+  Tensor total, lang, route, speed;
+};
+
+class CriticVLAImpl : public torch::nn::Module {
+ public:
+  explicit CriticVLAImpl(const ModelConfig& c);
+  const ModelConfig& config() const { return cfg_; }
+
+  // Visual + state tokens [B, Nv + Ns, d] (Stage-1 encoders).
+  Tensor encode_context(const FrameBatch& in);
+  // A0 from the context.
+  PlanBatch stage1(const Tensor& ctx, bool with_lora = false);
+  // Teacher-forced critic (language) or implicit critic; `text` ignored for Implicit.
+  CriticForward critic(const Tensor& ctx, const PlanBatch& a0, const TextBatch* text, CriticMode mode);
+
+  // Backbone over x [B, T, d] (before the final norm). With `cache`, x follows cache->len cached
+  // positions and is appended to it. `mask`: additive, broadcastable to [B, H, T, cached + T].
+  Tensor backbone(const std::vector<LayerWeights>& w, Tensor x, KVCache* cache, const Tensor& mask);
+  std::vector<LayerWeights> base_weights();
+  std::vector<LayerWeights> lora_weights();  // W + (alpha/r) B A, differentiable
+  Tensor final_norm(const Tensor& h);
+  Tensor lm_logits(const Tensor& h);  // final norm + language head
+  // A0 tokens [B, 30, d] from a plan batch.
+  Tensor a0_tokens(const PlanBatch& a0);
+  // Embedding of text ids at text positions [offset, offset + n).
+  Tensor text_embed(const Tensor& ids, int64_t offset);
+  PlanBatch refine_from(const Tensor& query_hidden, const PlanBatch& a0);  // [B,30,d] hidden
+
+  Stage1 s1{nullptr};
+  Critic critic_{nullptr};
+
+ private:
+  ModelConfig cfg_;
+};
+TORCH_MODULE(CriticVLA);
+
+// Causal additive mask [n, past + n]: query i sees keys 0 .. past + i.
+Tensor causal_mask(int64_t n, int64_t past = 0);
+
+// Losses of the paper: SmoothL1 on route and speed, cross-entropy on the critique tokens.
+Losses stage1_loss(const PlanBatch& pred, const PlanBatch& gt, const LossWeights& w = {});
+Losses critic_loss(const CriticForward& out, const TextBatch* text, const PlanBatch& gt,
+                   const LossWeights& w = {});
+
+// Conversions from the plain types.
+// The front image as [1, 3, H, W] in [-1, 1] (BGR), area-resized to the model size (a direct box
+// filter for integer factors; `generic` forces the tensor path used otherwise).
+Result<Tensor> image_tensor(const Image& img, const ModelConfig& c, bool generic = false);
+Result<FrameBatch> make_frame_batch(const std::vector<const SensorFrame*>& frames, const ModelConfig& c);
+PlanBatch make_plan_batch(const std::vector<Plan>& plans);
+Plan plan_from(const PlanBatch& b, int64_t index);
+// Encodes critiques (BOS .. EOS, padded to the longest); a text over max_text_tokens is an error.
+Result<TextBatch> make_text_batch(const std::vector<std::string>& texts, const ModelConfig& c);
+
+// What the language critic produced at each decision (for tests and debugging).
+struct DecodeTrace {
+  std::vector<int> ids;              // BOS .. EOS
+  std::vector<int> decision_pos;     // index into ids of each decided token
+  std::vector<Tensor> logits;        // [vocab] logits that decided ids[decision_pos[i]]
+};
+
+struct Engine::Impl {
+  explicit Impl(const ModelConfig& c);
+  ModelConfig cfg;
+  CriticVLA model;
+  // One critic step on a single frame's context: A0 -> (critique, A1).
+  PlanBatch critic_step(const Tensor& ctx, const PlanBatch& a0, const EngineSettings& s,
+                        std::string* critique, bool* well_formed, int* steps, int* tokens,
+                        DecodeTrace* trace = nullptr);
+  // Single-frame context tensor [1, N, d] and the frame batch it came from.
+  Result<FrameBatch> frame_input(const SensorFrame& f) const;
+  const std::vector<LayerWeights>& merged_weights();  // cached until any weight changes
+
+ private:
+  std::vector<LayerWeights> merged_;
+  int64_t merged_key_ = -1;
+  int64_t weights_key();
+};
+
+}  // namespace cvla::model

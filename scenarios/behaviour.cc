@@ -1,0 +1,219 @@
+#include "scenarios/behaviour.h"
+
+#include <fmt/format.h>
+#include <libsumo/libsumo.h>
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+
+#include "sim/world.h"
+
+namespace cvla {
+
+double ScenarioBehaviour::progress(const World& w, const RouteCriteria& c) {
+  const auto& cum = w.route().cumulative();
+  if (cum.empty()) return 0.0;
+  return cum[std::min<size_t>(static_cast<size_t>(std::max(0, c.route_index())), cum.size() - 1)];
+}
+
+double ScenarioBehaviour::tta(const World& w, const Vec2& p) {
+  double v = w.ego().speed;
+  double d = (w.ego().position - p).norm();
+  return v > 1e-3 ? d / v : std::numeric_limits<double>::infinity();
+}
+
+bool ScenarioBehaviour::tta_trigger(const World& w, const Vec2& p, double t, double d) {
+  return tta(w, p) < t || (w.ego().position - p).norm() < d;
+}
+
+const ActorState* ScenarioBehaviour::actor(const World& w, const std::string& id) {
+  for (const auto& a : w.actors())
+    if (a.id == id) return &a;
+  return nullptr;
+}
+
+RouteHooks::RouteHooks(BackgroundConfig cfg, uint64_t bg_seed, std::unique_ptr<ScenarioBehaviour> behaviour)
+    : bg_(std::move(cfg), bg_seed), behaviour_(std::move(behaviour)) {
+  if (behaviour_) behaviour_->bg = &bg_;
+}
+
+Status RouteHooks::on_start(World& w, RouteCriteria& c) {
+  if (behaviour_) {
+    if (Status st = behaviour_->on_start(w, c); !st) return st;
+  }
+  return bg_.on_start(w, c);
+}
+
+Status RouteHooks::on_tick(World& w, RouteCriteria& c) {
+  if (behaviour_) {
+    if (Status st = behaviour_->on_tick(w, c); !st) return st;
+  }
+  return bg_.on_tick(w, c);
+}
+
+void RouteHooks::on_finish(World& w, RouteCriteria& c) {
+  if (behaviour_) behaviour_->on_finish(w, c);
+  bg_.on_finish(w, c);
+}
+
+std::function<std::unique_ptr<ScenarioHooks>()> make_route_hooks(
+    const BackgroundConfig& cfg, const ScenarioParams& p,
+    std::function<std::unique_ptr<ScenarioBehaviour>()> make_behaviour) {
+  uint64_t bg_seed = derive_seed(p.seed ^ splitmix64(p.run_seed), "route-run");
+  return [cfg, bg_seed, make_behaviour]() -> std::unique_ptr<ScenarioHooks> {
+    std::unique_ptr<ScenarioBehaviour> b = make_behaviour ? make_behaviour() : nullptr;
+    if (b) b->rng = Rng(bg_seed, "behaviour");
+    return std::make_unique<RouteHooks>(cfg, bg_seed, std::move(b));
+  };
+}
+
+// ---- PosedVehicle -----------------------------------------------------------------------------
+
+namespace {
+double yaw_to_sumo_angle(double yaw) { return pymod(90.0 - rad2deg(yaw), 360.0); }
+}  // namespace
+
+Status PosedVehicle::add(const Pose2& c, const std::string& edge) const {
+  try {
+    std::string type = "vt_" + id;
+    libsumo::VehicleType::copy(vclass == "bicycle" ? "DEFAULT_BIKETYPE" : "DEFAULT_VEHTYPE", type);
+    libsumo::VehicleType::setVehicleClass(type, vclass);
+    libsumo::VehicleType::setLength(type, length);
+    libsumo::VehicleType::setWidth(type, width);
+    libsumo::VehicleType::setMinGap(type, 0.5);
+    libsumo::VehicleType::setMaxSpeed(type, 60.0);
+    std::string route = "rt_" + id;
+    libsumo::Route::add(route, {edge});
+    libsumo::Vehicle::add(id, route, type, "now", "best", "0", "0");
+    libsumo::Vehicle::setSpeedMode(id, 0);
+    libsumo::Vehicle::setLaneChangeMode(id, 0);
+  } catch (const std::exception& e) {
+    return Status::error(fmt::format("scenario vehicle {}: {}", id, e.what()));
+  }
+  return place(c);
+}
+
+Status PosedVehicle::place(const Pose2& c) const {
+  try {
+    Vec2 front = c.p + c.forward() * (length / 2);
+    libsumo::Vehicle::moveToXY(id, "", -1, front.x(), front.y(), yaw_to_sumo_angle(c.yaw), 2);
+  } catch (const std::exception& e) {
+    return Status::error(fmt::format("scenario vehicle {}: {}", id, e.what()));
+  }
+  return Status::ok();
+}
+
+Status PosedVehicle::remove() const {
+  try {
+    libsumo::Vehicle::remove(id);
+  } catch (const std::exception&) {
+  }
+  return Status::ok();
+}
+
+// ---- LaneStream ---------------------------------------------------------------------------------
+
+Status LaneStream::start(Rng& rng) {
+  if (running_) return Status::ok();
+  try {
+    route_ = fmt::format("rt_{}_{}", prefix, lane);
+    std::vector<std::string> edges = {lane.substr(0, lane.rfind('_'))};
+    try {
+      libsumo::Route::add(route_, edges);
+    } catch (const std::exception&) {
+      // already added by an earlier start of the same stream
+    }
+    std::string type = "vt_" + prefix;
+    try {
+      libsumo::VehicleType::copy("DEFAULT_VEHTYPE", type);
+      libsumo::VehicleType::setLength(type, 4.6);
+      libsumo::VehicleType::setWidth(type, 1.85);
+      libsumo::VehicleType::setMinGap(type, 2.5);
+      libsumo::VehicleType::setSpeedFactor(type, 1.0);
+      libsumo::VehicleType::setSpeedDeviation(type, 0.0);
+      libsumo::VehicleType::setImperfection(type, 0.0);
+      libsumo::VehicleType::setMaxSpeed(type, 40.0);
+    } catch (const std::exception&) {
+    }
+  } catch (const std::exception& e) {
+    return Status::error(fmt::format("stream {}: {}", prefix, e.what()));
+  }
+  running_ = true;
+  gap_ = rng.uniform(gap_lo, gap_hi);
+  return spawn(rng);
+}
+
+Status LaneStream::spawn(Rng& rng) {
+  std::string id = fmt::format("{}_{}", prefix, counter_++);
+  try {
+    std::string idx = lane.substr(lane.rfind('_') + 1);
+    libsumo::Vehicle::add(id, route_, "vt_" + prefix, "now", idx, fmt::format("{:.2f}", source_pos),
+                          fmt::format("{:.2f}", speed));
+    libsumo::Vehicle::setLaneChangeMode(id, 0);
+    libsumo::Vehicle::setSpeed(id, speed);
+    if (ignore_everything) libsumo::Vehicle::setSpeedMode(id, 32);
+  } catch (const std::exception& e) {
+    return Status::error(fmt::format("stream {}: {}", prefix, e.what()));
+  }
+  cars_.push_back(id);
+  gap_ = rng.uniform(gap_lo, gap_hi);
+  return Status::ok();
+}
+
+Status LaneStream::tick(const World& w, Rng& rng) {
+  if (!running_) return Status::ok();
+  std::vector<std::string> keep;
+  double last_pos = std::numeric_limits<double>::infinity();
+  bool last_alive = false;
+  std::vector<std::string> pending;
+  try {
+    pending = libsumo::Simulation::getPendingVehicles();
+  } catch (const std::exception&) {
+  }
+  for (const auto& id : cars_) {
+    bool is_pending = std::find(pending.begin(), pending.end(), id) != pending.end();
+    if (is_pending) {
+      keep.push_back(id);
+      if (id == cars_.back()) last_alive = true, last_pos = source_pos;
+      continue;
+    }
+    const ActorState* a = ScenarioBehaviour::actor(w, id);
+    if (!a) continue;  // arrived
+    try {
+      std::string l = libsumo::Vehicle::getLaneID(id);
+      double pos = libsumo::Vehicle::getLanePosition(id);
+      if (l == lane && pos > sink_pos) {
+        libsumo::Vehicle::remove(id);
+        continue;
+      }
+      if (ignore_everything) {
+        for (const auto& c : w.contacts())
+          if (c.other_id == id) libsumo::Vehicle::setSpeedMode(id, 31);
+      }
+      if (id == cars_.back()) {
+        last_alive = true;
+        last_pos = l == lane ? pos : std::numeric_limits<double>::infinity();
+      }
+    } catch (const std::exception&) {
+      continue;
+    }
+    keep.push_back(id);
+  }
+  cars_ = keep;
+  if (!last_alive || last_pos - source_pos > gap_) return spawn(rng);
+  return Status::ok();
+}
+
+void LaneStream::stop() {
+  for (const auto& id : cars_) {
+    try {
+      libsumo::Vehicle::remove(id);
+    } catch (const std::exception&) {
+    }
+  }
+  cars_.clear();
+  running_ = false;
+}
+
+}  // namespace cvla

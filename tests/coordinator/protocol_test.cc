@@ -1,0 +1,218 @@
+// The wire protocol: every message type round-trips, another protocol version and malformed
+// bodies are refused with one line, and the decoder survives random and mutated input (a
+// deterministic fuzz of the decoder).
+#include <gtest/gtest.h>
+
+#include <random>
+
+#include "coordinator/protocol.h"
+#include "worker/job_exec.h"
+
+namespace cvla::proto {
+namespace {
+
+Message sample(Type t) {
+  Message m = make(t);
+  switch (t) {
+    case Type::Ready:
+      m.worker = "local-1";
+      m.host = "h";
+      m.pid = 4242;
+      m.kinds = {"route"};
+      m.job_id = "7:3";
+      break;
+    case Type::Job:
+      m.job.id = "7:3";
+      m.job.kind = "route";
+      m.job.suite = "smoke";
+      m.job.route = 3;
+      m.job.seed = 18446744073709551615ull;  // the full seed range survives JSON
+      m.job.agent = "cruise";
+      m.job.settings = {{"agent.speed", "6"}, {"sim.camera", "off"}};
+      m.job.attempt = 2;
+      m.job.timeout_s = 90.5;
+      m.heartbeat_s = 0.25;
+      m.dead_beats = 5;
+      break;
+    case Type::Heartbeat:
+      m.job_id = "7:3";
+      m.heartbeat_s = 1;
+      m.dead_beats = 4;
+      break;
+    case Type::Result:
+      m.job_id = "7:3";
+      m.record = {{"status", "Completed"}, {"scores", {{"score_composed", 100.0}}}};
+      break;
+    case Type::Ack:
+      m.job_id = "7:3";
+      break;
+    case Type::Error:
+      m.job_id = "7:3";
+      m.error_class = "unknown_kind";
+      m.text = "unknown job kind 'annotate'";
+      m.fatal = true;
+      break;
+    case Type::Stop:
+      m.text = "campaign finished";
+      break;
+  }
+  return m;
+}
+
+TEST(Protocol, EveryTypeRoundTrips) {
+  for (Type t : {Type::Ready, Type::Job, Type::Heartbeat, Type::Result, Type::Ack, Type::Error, Type::Stop}) {
+    Message m = sample(t);
+    std::string body = encode(m);
+    auto d = decode(body);
+    ASSERT_TRUE(d) << to_string(t) << ": " << d.message();
+    EXPECT_EQ(d->type, t);
+    EXPECT_EQ(d->version, kProtocolVersion);
+    EXPECT_EQ(d->worker, m.worker);
+    EXPECT_EQ(d->host, m.host);
+    EXPECT_EQ(d->pid, m.pid);
+    EXPECT_EQ(d->kinds, m.kinds);
+    if (t == Type::Job) {
+      EXPECT_TRUE(d->job == m.job);
+    }
+    EXPECT_EQ(d->heartbeat_s, m.heartbeat_s);
+    EXPECT_EQ(d->dead_beats, m.dead_beats);
+    EXPECT_EQ(d->job_id, m.job_id);
+    EXPECT_EQ(d->record, m.record);
+    EXPECT_EQ(d->error_class, m.error_class);
+    EXPECT_EQ(d->text, m.text);
+    EXPECT_EQ(d->fatal, m.fatal);
+    EXPECT_EQ(encode(*d), body);  // stable encoding
+    auto j = nlohmann::json::parse(body);
+    EXPECT_EQ(j["version"], kProtocolVersion);
+    EXPECT_EQ(j["type"], to_string(t));
+  }
+}
+
+TEST(Protocol, AnotherVersionIsRefused) {
+  auto j = nlohmann::json::parse(encode(sample(Type::Ready)));
+  j["version"] = kProtocolVersion + 1;
+  auto d = decode(j.dump());
+  ASSERT_FALSE(d);
+  EXPECT_EQ(d.message().rfind("protocol version 2 not supported", 0), 0u) << d.message();
+  j["version"] = 0;
+  EXPECT_FALSE(decode(j.dump()));
+  j["version"] = "1";
+  EXPECT_FALSE(decode(j.dump()));
+  j.erase("version");
+  auto e = decode(j.dump());
+  ASSERT_FALSE(e);
+  EXPECT_NE(e.message().find("missing field 'version'"), std::string::npos);
+}
+
+TEST(Protocol, MalformedBodiesGiveOneLineNamingTheField) {
+  struct Case {
+    std::string body, needle;
+  };
+  std::vector<Case> cases = {
+      {"", "not JSON"},
+      {"{", "not JSON"},
+      {"[1,2]", "not a JSON object"},
+      {R"({"version":1})", "missing field 'type'"},
+      {R"({"version":1,"type":"hello"})", "unknown type 'hello'"},
+      {R"({"version":1,"type":7})", "field 'type': expected a string"},
+      {R"({"version":1,"type":"ready","worker":"w","host":"h","pid":-3,"kinds":["route"]})", "field 'pid'"},
+      {R"({"version":1,"type":"ready","worker":"w","host":"h","pid":3,"kinds":"route"})", "field 'kinds'"},
+      {R"({"version":1,"type":"job"})", "missing field 'job'"},
+      {R"({"version":1,"type":"job","job":[]})", "field 'job': expected an object"},
+      {R"({"version":1,"type":"job","job":{"id":"1:2","kind":"route","suite":"smoke","route":2,"seed":-1,"agent":"cruise","settings":{},"attempt":1,"timeout_s":1}})",
+       "field 'job.seed'"},
+      {R"({"version":1,"type":"job","job":{"id":"1:2","kind":"route","suite":"smoke","route":2,"seed":1,"agent":"cruise","settings":{"a":1},"attempt":1,"timeout_s":1}})",
+       "field 'job.settings'"},
+      {R"({"version":1,"type":"job","job":{"id":"1:2","kind":"route","suite":"smoke","route":2,"seed":1,"agent":"cruise","settings":{},"attempt":0,"timeout_s":1}})",
+       "field 'job.attempt'"},
+      {R"({"version":1,"type":"result","job_id":"1:2","record":"x"})", "field 'record': expected an object"},
+      {R"({"version":1,"type":"ack"})", "malformed ack message: missing field 'job_id'"},
+      {R"({"version":1,"type":"error","job_id":"","class":"crash","text":"t","fatal":"yes"})", "field 'fatal'"},
+  };
+  for (const auto& c : cases) {
+    auto d = decode(c.body);
+    ASSERT_FALSE(d) << c.body;
+    EXPECT_NE(d.message().find(c.needle), std::string::npos) << c.body << " -> " << d.message();
+    EXPECT_EQ(d.message().find('\n'), std::string::npos);
+  }
+  // Extra fields are ignored (additions within a version stay compatible).
+  auto j = nlohmann::json::parse(encode(sample(Type::Ack)));
+  j["future_field"] = {1, 2, 3};
+  EXPECT_TRUE(decode(j.dump()));
+}
+
+TEST(Protocol, DecoderSurvivesRandomAndMutatedInput) {
+  std::mt19937 rng(12345);
+  std::vector<std::string> seeds;
+  for (Type t : {Type::Ready, Type::Job, Type::Heartbeat, Type::Result, Type::Ack, Type::Error, Type::Stop})
+    seeds.push_back(encode(sample(t)));
+  int accepted = 0;
+  for (int i = 0; i < 30000; ++i) {
+    std::string s;
+    if (i % 4 == 0) {  // random bytes
+      s.resize(rng() % 200);
+      for (auto& c : s) c = static_cast<char>(rng());
+    } else {  // a valid message with a few bytes changed, cut, or duplicated
+      s = seeds[rng() % seeds.size()];
+      int edits = 1 + rng() % 4;
+      for (int e = 0; e < edits && !s.empty(); ++e) {
+        size_t p = rng() % s.size();
+        switch (rng() % 4) {
+          case 0: s[p] = static_cast<char>(rng()); break;
+          case 1: s.erase(p, 1 + rng() % 8); break;
+          case 2: s.insert(p, s.substr(p, 1 + rng() % 16)); break;
+          case 3: s[p] = "{}[]\":,0-e"[rng() % 10]; break;
+        }
+      }
+    }
+    auto d = decode(s);  // must not throw or crash
+    if (d) {
+      ++accepted;
+      EXPECT_TRUE(decode(encode(*d)));  // whatever is accepted re-encodes to something valid
+    }
+  }
+  EXPECT_GT(accepted, 0);
+  // Deep nesting and a huge body are refused without trouble.
+  EXPECT_FALSE(decode(std::string(100000, '[') + std::string(100000, ']')));
+  EXPECT_FALSE(decode(std::string(kMaxBodyBytes + 1, ' ')));
+}
+
+TEST(Protocol, JobIds) {
+  int64_t run = 0;
+  int route = 0;
+  EXPECT_EQ(job_id(12, 5), "12:5");
+  EXPECT_TRUE(parse_job_id("12:5", &run, &route));
+  EXPECT_EQ(run, 12);
+  EXPECT_EQ(route, 5);
+  for (const char* bad : {"", ":", "1:", ":2", "a:1", "1:b", "1:2:3", "-1:2", "1:-2", "1 :2", "99999999999999999999999:1"})
+    EXPECT_FALSE(parse_job_id(bad, &run, &route)) << bad;
+}
+
+TEST(JobExec, UnknownKindsAreErrorsAndFaultHooksAreStripped) {
+  Job j;
+  j.id = "1:0";
+  j.kind = "annotate";
+  auto o = cvla::execute_job(j);
+  EXPECT_FALSE(o.ok);
+  EXPECT_EQ(o.error_class, "unknown_kind");
+  EXPECT_NE(o.text.find("annotate"), std::string::npos);
+
+  j.kind = "route";
+  j.route = 4;
+  j.attempt = 2;
+  j.settings = {{"sim.crash_worker", "1"}, {"sim.crash_worker_route", "4"}, {"sim.crash_worker_attempts", "2"},
+                {"agent.speed", "6"}, {"sim.duplicate_result", "1"}};
+  auto h = cvla::fault_hooks(j);
+  EXPECT_TRUE(h.crash);
+  EXPECT_TRUE(h.duplicate_result);
+  EXPECT_FALSE(h.hang);
+  j.attempt = 3;  // past crash_worker_attempts
+  EXPECT_FALSE(cvla::fault_hooks(j).crash);
+  j.attempt = 1;
+  j.route = 5;  // another route
+  EXPECT_FALSE(cvla::fault_hooks(j).crash);
+  EXPECT_EQ(cvla::without_fault_hooks(j.settings), (std::map<std::string, std::string>{{"agent.speed", "6"}}));
+}
+
+}  // namespace
+}  // namespace cvla::proto

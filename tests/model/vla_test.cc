@@ -1,0 +1,546 @@
+// The libtorch model: shapes, determinism, KV-cache decoding, LoRA, checkpoints, a tiny overfit.
+#include <gtest/gtest.h>
+
+#include <chrono>
+#include <cstdio>
+#include <fstream>
+#include <random>
+
+#include <time.h>
+
+#include "engine/model/engine.h"
+#include "engine/model/vla.h"
+
+namespace cvla::model {
+namespace {
+
+// A small architecture so the tests run in seconds on one core.
+ModelConfig small_config() {
+  ModelConfig c;
+  c.image_height = 32, c.image_width = 64;
+  c.conv_channels = {8, 16};
+  c.d_model = 32, c.n_heads = 2, c.n_layers = 2, c.d_ff = 64;
+  c.state_hidden = 32, c.head_hidden = 32;
+  c.lora_rank = 4, c.lora_alpha = 8;
+  c.enc_hidden1 = 32, c.enc_hidden2 = 64, c.adaptor_hidden = 32;
+  EXPECT_TRUE(c.finalize());
+  return c;
+}
+
+SensorFrame make_frame(uint64_t seed, int width = 256, int height = 128) {
+  std::mt19937_64 rng(seed);
+  SensorFrame f;
+  f.step = static_cast<int>(seed);
+  f.front.width = width, f.front.height = height, f.front.channels = 3;
+  f.front.data.resize(static_cast<size_t>(width * height * 3));
+  for (auto& b : f.front.data) b = static_cast<uint8_t>(rng() & 0xff);
+  f.speed = static_cast<double>(rng() % 100) / 10.0;
+  f.target_points = {Vec2(20.0 + rng() % 10, static_cast<double>(rng() % 7) - 3.0), Vec2(45, 5)};
+  return f;
+}
+
+std::string tmp_path(const std::string& name) {
+  return testing::TempDir() + "/cvla_model_" + name + "_" + std::to_string(::getpid());
+}
+
+// Gives LoRA non-zero B so the critic path differs from the plain backbone.
+void randomize_lora(Engine& e, double scale = 0.05) {
+  torch::NoGradGuard ng;
+  torch::manual_seed(11);
+  for (auto& l : e.impl().model->critic_->lora)
+    for (auto& p : l->named_parameters())
+      if (p.key().find("_B") != std::string::npos) p.value().normal_(0.0, scale);
+}
+
+double max_abs_diff(const Plan& a, const Plan& b) {
+  double m = 0;
+  for (int i = 0; i < kRoutePoints; ++i) m = std::max(m, (a.route[i] - b.route[i]).cwiseAbs().maxCoeff());
+  for (int i = 0; i < kSpeedPoints; ++i) m = std::max(m, (a.speed[i] - b.speed[i]).cwiseAbs().maxCoeff());
+  return m;
+}
+
+bool plans_equal(const Plan& a, const Plan& b) { return max_abs_diff(a, b) == 0.0; }
+
+TEST(Model, ShapesOfEveryPass) {
+  auto e = Engine::create(small_config(), 1);
+  ASSERT_TRUE(e) << e.message();
+  auto& m = *e->impl().model;
+  const auto& c = e->config();
+  SensorFrame f1 = make_frame(1), f2 = make_frame(2);
+  auto in = make_frame_batch({&f1, &f2}, c);
+  ASSERT_TRUE(in) << in.message();
+  EXPECT_EQ(in->image.sizes(), (std::vector<int64_t>{2, 3, 32, 64}));
+  EXPECT_LE(in->image.max().item<float>(), 1.0f);
+  EXPECT_GE(in->image.min().item<float>(), -1.0f);
+  Tensor ctx = m.encode_context(*in);
+  EXPECT_EQ(c.visual_tokens(), 2 * 4);
+  EXPECT_EQ(ctx.sizes(), (std::vector<int64_t>{2, c.visual_tokens() + c.state_tokens(), 32}));
+  PlanBatch a0 = m.stage1(ctx);
+  EXPECT_EQ(a0.route.sizes(), (std::vector<int64_t>{2, 20, 2}));
+  EXPECT_EQ(a0.speed.sizes(), (std::vector<int64_t>{2, 10, 2}));
+  auto tb = make_text_batch({"risk: collision=False speed=False direction=False pedestrian=False stop_sign=False "
+                             "traffic_light=False\naction: maintain speed at 5.0 m/s; maintain direction",
+                             "risk: collision=True speed=False direction=False pedestrian=False stop_sign=False "
+                             "traffic_light=False\naction: maintain speed at 12.5 m/s; collision risk with "
+                             "bicycle, proceed with caution and yield"},
+                            c);
+  ASSERT_TRUE(tb) << tb.message();
+  EXPECT_EQ(tb->len[0].item<int64_t>() + 3, tb->len[1].item<int64_t>());
+  auto out = m.critic(ctx, a0, &*tb, CriticMode::Language);
+  EXPECT_EQ(out.logits.sizes(), (std::vector<int64_t>{2, tb->ids.size(1), c.vocab_size}));
+  EXPECT_EQ(out.refined.route.sizes(), a0.route.sizes());
+  // A fresh critic is a no-op: the DeltaAdaptors' last layers start at zero.
+  EXPECT_TRUE(torch::equal(out.refined.route, a0.route));
+  auto imp = m.critic(ctx, a0, nullptr, CriticMode::Implicit);
+  EXPECT_FALSE(imp.logits.defined());
+  EXPECT_EQ(imp.refined.speed.sizes(), a0.speed.sizes());
+  auto losses = critic_loss(out, &*tb, a0);
+  EXPECT_GT(losses.lang.item<float>(), 0.0f);
+  EXPECT_FLOAT_EQ(losses.route.item<float>(), 0.0f);
+
+  EngineSettings s;
+  s.refine_steps = 2;
+  auto r = e->infer(f1, s);
+  ASSERT_TRUE(r) << r.message();
+  EXPECT_EQ(r->refined.size(), 2u);
+  EXPECT_EQ(r->critiques.size(), 2u);
+  EXPECT_TRUE(r->well_formed[0]);
+  EXPECT_TRUE(well_formed(r->critique())) << r->critique();
+  EXPECT_GT(r->decode_steps, 10);
+  // The Stage-1 route starts as 1 m steps ahead (head bias), so it is ordered along x.
+  EXPECT_GT(r->rough.route[19].x(), r->rough.route[0].x());
+}
+
+TEST(Model, FastImageResizeEqualsTheGenericPath) {
+  ModelConfig c = small_config();
+  for (auto [w, h] : {std::pair{256, 128}, std::pair{64, 32}, std::pair{128, 96}}) {
+    SensorFrame f = make_frame(7, w, h);
+    auto fast = image_tensor(f.front, c), slow = image_tensor(f.front, c, true);
+    ASSERT_TRUE(fast && slow);
+    EXPECT_EQ(fast->sizes(), (std::vector<int64_t>{1, 3, 32, 64}));
+    EXPECT_LT((*fast - *slow).abs().max().item<float>(), 1e-5f) << w << "x" << h;
+  }
+}
+
+TEST(Model, DefaultArchitectureRunsAFrame) {
+  auto e = Engine::create(ModelConfig{}, 3);
+  ASSERT_TRUE(e) << e.message();
+  auto counts = e->parameter_counts();
+  EXPECT_GT(counts.stage1, 50000);
+  EXPECT_GT(counts.critic, counts.lora);
+  auto r = e->infer(make_frame(4), EngineSettings{});
+  ASSERT_TRUE(r) << r.message();
+  EXPECT_EQ(r->refined.size(), 1u);
+  EXPECT_TRUE(r->well_formed[0]) << r->critique();
+}
+
+TEST(Model, BadInputsAreOneLineErrors) {
+  auto e = Engine::create(small_config(), 1);
+  ASSERT_TRUE(e);
+  SensorFrame f = make_frame(1);
+  f.front.data.clear();
+  auto r = e->infer(f, EngineSettings{});
+  ASSERT_FALSE(r);
+  EXPECT_EQ(r.message(), "engine: front image is empty");
+  f = make_frame(1);
+  f.front.channels = 1;
+  EXPECT_FALSE(e->infer(f, EngineSettings{}));
+  auto tb = make_text_batch({"risk: nope"}, e->config());
+  EXPECT_FALSE(tb);
+}
+
+TEST(Model, DeterministicForASeedAndAcrossCalls) {
+  auto a = Engine::create(small_config(), 5), b = Engine::create(small_config(), 5),
+       c = Engine::create(small_config(), 6);
+  ASSERT_TRUE(a && b && c);
+  auto pa = a->impl().model->named_parameters(), pb = b->impl().model->named_parameters(),
+       pc = c->impl().model->named_parameters();
+  bool all_equal = true, any_diff = false;
+  for (const auto& p : pa) {
+    all_equal = all_equal && torch::equal(p.value(), pb[p.key()]);
+    any_diff = any_diff || !torch::equal(p.value(), pc[p.key()]);
+  }
+  EXPECT_TRUE(all_equal);
+  EXPECT_TRUE(any_diff);
+  randomize_lora(*a), randomize_lora(*b);
+  EngineSettings s;
+  s.noise_sigma = 0.3, s.noise_seed = 4;
+  SensorFrame f = make_frame(9);
+  auto r1 = a->infer(f, s), r2 = a->infer(f, s), r3 = b->infer(f, s);
+  ASSERT_TRUE(r1 && r2 && r3);
+  for (const auto* r : {&*r2, &*r3}) {
+    EXPECT_TRUE(plans_equal(r1->rough, r->rough));
+    EXPECT_TRUE(plans_equal(r1->refined[0], r->refined[0]));
+    EXPECT_EQ(r1->critique(), r->critique());
+  }
+  // The noise stream depends on the seed and the frame's step.
+  s.noise_seed = 5;
+  auto r4 = a->infer(f, s);
+  EXPECT_FALSE(plans_equal(r1->refined[0], r4->refined[0]));
+  EXPECT_TRUE(plans_equal(r1->rough, r4->rough));
+}
+
+TEST(Model, CachedDecodingEqualsUncachedAndTeacherForcing) {
+  auto e = Engine::create(small_config(), 2);
+  ASSERT_TRUE(e);
+  randomize_lora(*e, 0.2);
+  {  // A non-trivial language head and refinement so decisions and deltas vary.
+    torch::NoGradGuard ng;
+    auto& cr = e->impl().model->critic_;
+    cr->lm_w.normal_(0.0, 1.0);
+    cr->route_delta->layers.back()->weight.normal_(0.0, 0.1);
+  }
+  auto& impl = e->impl();
+  auto& m = *impl.model;
+  for (bool constrained : {true, false}) {
+    for (uint64_t seed : {1, 2, 3}) {
+      SensorFrame f = make_frame(seed);
+      c10::InferenceMode guard;
+      auto in = impl.frame_input(f);
+      ASSERT_TRUE(in);
+      Tensor ctx = m.encode_context(*in);
+      PlanBatch a0 = m.stage1(ctx);
+      EngineSettings s;
+      s.constrained = constrained;
+      DecodeTrace tc, tu;
+      std::string text_c, text_u;
+      bool wf_c = false, wf_u = false;
+      int steps_c = 0, steps_u = 0, tok_c = 0, tok_u = 0;
+      s.kv_cache = true;
+      PlanBatch rc = impl.critic_step(ctx, a0, s, &text_c, &wf_c, &steps_c, &tok_c, &tc);
+      s.kv_cache = false;
+      PlanBatch ru = impl.critic_step(ctx, a0, s, &text_u, &wf_u, &steps_u, &tok_u, &tu);
+      ASSERT_EQ(tc.ids, tu.ids) << "constrained=" << constrained << " seed=" << seed;
+      EXPECT_EQ(text_c, text_u);
+      EXPECT_EQ(steps_c, steps_u);
+      ASSERT_EQ(tc.logits.size(), tu.logits.size());
+      ASSERT_GT(tc.logits.size(), 5u);
+      for (size_t i = 0; i < tc.logits.size(); ++i)
+        EXPECT_LT((tc.logits[i] - tu.logits[i]).abs().max().item<float>(), 1e-5f) << i;
+      EXPECT_LT((rc.route - ru.route).abs().max().item<float>(), 1e-5f);
+      EXPECT_LT((rc.speed - ru.speed).abs().max().item<float>(), 1e-5f);
+      if (constrained) {
+        EXPECT_TRUE(wf_c) << text_c;
+      }
+      // The batched teacher-forced pass (the training path) agrees with the decoder.
+      std::vector<int64_t> ids(tc.ids.begin(), tc.ids.end());
+      TextBatch tb{torch::tensor(ids).unsqueeze(0), torch::tensor(std::vector<int64_t>{static_cast<int64_t>(ids.size())})};
+      auto tf = m.critic(ctx, a0, &tb, CriticMode::Language);
+      for (size_t i = 0; i < tc.logits.size(); ++i) {
+        Tensor row = tf.logits[0][tc.decision_pos[i] - 1];
+        EXPECT_LT((row - tc.logits[i]).abs().max().item<float>(), 1e-4f) << i;
+      }
+      EXPECT_LT((tf.refined.route - rc.route).abs().max().item<float>(), 1e-4f);
+    }
+  }
+}
+
+TEST(Model, PaddingInABatchChangesNothing) {
+  auto e = Engine::create(small_config(), 8);
+  ASSERT_TRUE(e);
+  randomize_lora(*e, 0.2);
+  auto& m = *e->impl().model;
+  torch::NoGradGuard ng;
+  SensorFrame f1 = make_frame(1), f2 = make_frame(2);
+  auto in = make_frame_batch({&f1, &f2}, e->config());
+  Tensor ctx = m.encode_context(*in);
+  PlanBatch a0 = m.stage1(ctx);
+  std::string short_text = "risk: collision=False speed=False direction=False pedestrian=False stop_sign=False "
+                           "traffic_light=False\naction: maintain speed at 5.0 m/s; maintain direction";
+  std::string long_text = "risk: collision=True speed=True direction=False pedestrian=False stop_sign=False "
+                          "traffic_light=False\naction: reduce speed from 12.4 m/s to 3.5 m/s; collision risk with "
+                          "vehicle, proceed with caution and yield";
+  auto both = make_text_batch({short_text, long_text}, e->config());
+  auto alone = make_text_batch({short_text}, e->config());
+  auto ob = m.critic(ctx, a0, &*both, CriticMode::Language);
+  auto oa = m.critic(ctx.narrow(0, 0, 1), {a0.route.narrow(0, 0, 1), a0.speed.narrow(0, 0, 1)}, &*alone,
+                     CriticMode::Language);
+  int64_t L = alone->ids.size(1);
+  EXPECT_LT((ob.logits[0].narrow(0, 0, L) - oa.logits[0]).abs().max().item<float>(), 1e-5f);
+  EXPECT_LT((ob.refined.route[0] - oa.refined.route[0]).abs().max().item<float>(), 1e-5f);
+}
+
+TEST(Model, ZeroLoraLeavesStage1UnchangedAndCriticTrainingLeavesItAlone) {
+  auto e = Engine::create(small_config(), 3);
+  ASSERT_TRUE(e);
+  auto& m = *e->impl().model;
+  SensorFrame f = make_frame(3);
+  auto in = make_frame_batch({&f}, e->config());
+  Tensor ctx;
+  {
+    torch::NoGradGuard ng;
+    ctx = m.encode_context(*in);
+    PlanBatch plain = m.stage1(ctx, false), with = m.stage1(ctx, true);
+    EXPECT_TRUE(torch::equal(plain.route, with.route));
+    EXPECT_TRUE(torch::equal(plain.speed, with.speed));
+  }
+  auto before = e->infer(f, EngineSettings{});
+  ASSERT_TRUE(before);
+  // Train the critic's parameters only: Stage-1 outputs must not move; the critic's must.
+  for (auto& p : m.s1->parameters()) p.set_requires_grad(false);
+  std::vector<Tensor> params = m.critic_->parameters();
+  torch::optim::AdamW opt(params, torch::optim::AdamWOptions(1e-2));
+  auto tb = make_text_batch({"risk: collision=False speed=True direction=False pedestrian=False stop_sign=False "
+                             "traffic_light=False\naction: increase speed from 1.0 m/s to 5.0 m/s; maintain direction"},
+                            e->config());
+  PlanBatch gt;
+  {
+    torch::NoGradGuard ng;
+    PlanBatch a0 = m.stage1(ctx);
+    gt = {a0.route + 0.5, a0.speed * 1.3};
+  }
+  for (int i = 0; i < 5; ++i) {
+    opt.zero_grad();
+    PlanBatch a0;
+    {
+      torch::NoGradGuard ng;
+      a0 = m.stage1(ctx);
+    }
+    auto l = critic_loss(m.critic(ctx, a0, &*tb, CriticMode::Language), &*tb, gt);
+    l.total.backward();
+    opt.step();
+  }
+  auto after = e->infer(f, EngineSettings{});
+  ASSERT_TRUE(after);
+  EXPECT_TRUE(plans_equal(before->rough, after->rough));
+  EXPECT_GT(max_abs_diff(before->refined[0], after->refined[0]), 1e-3);
+  {
+    torch::NoGradGuard ng;
+    PlanBatch plain = m.stage1(ctx, false), with = m.stage1(ctx, true);
+    EXPECT_FALSE(torch::equal(plain.route, with.route));  // LoRA is live now
+  }
+}
+
+TEST(Checkpoint, RoundTripsExactly) {
+  auto e = Engine::create(small_config(), 4);
+  ASSERT_TRUE(e);
+  randomize_lora(*e);
+  std::string path = tmp_path("rt");
+  CheckpointMeta meta;
+  meta.stage = "stage2";
+  meta.manifest = {{"dataset", "criticdrive-full"}, {"frames", 1234}};
+  meta.metrics = {{"val_route_l1", 0.25}};
+  ASSERT_TRUE(e->save(path, meta));
+  {
+    std::ifstream f(path);
+    std::string l1;
+    std::getline(f, l1);
+    EXPECT_EQ(l1, "criticvla-checkpoint 1");
+  }
+  CheckpointMeta back;
+  torch::manual_seed(99);
+  float expected_draw = torch::rand({1}).item<float>();
+  torch::manual_seed(99);
+  auto l = Engine::load(path, &e->config(), &back);
+  EXPECT_EQ(torch::rand({1}).item<float>(), expected_draw);  // loading leaves the global RNG alone
+  ASSERT_TRUE(l) << l.message();
+  EXPECT_EQ(l->config().diff(e->config()), "");
+  EXPECT_EQ(back.stage, "stage2");
+  EXPECT_EQ(back.manifest, meta.manifest);
+  EXPECT_EQ(back.metrics, meta.metrics);
+  auto pa = e->impl().model->named_parameters(), pb = l->impl().model->named_parameters();
+  ASSERT_EQ(pa.size(), pb.size());
+  for (const auto& p : pa) EXPECT_TRUE(torch::equal(p.value(), pb[p.key()])) << p.key();
+  SensorFrame f = make_frame(5);
+  auto r1 = e->infer(f, EngineSettings{}), r2 = l->infer(f, EngineSettings{});
+  ASSERT_TRUE(r1 && r2);
+  EXPECT_TRUE(plans_equal(r1->refined[0], r2->refined[0]));
+  EXPECT_EQ(r1->critique(), r2->critique());
+  std::remove(path.c_str());
+}
+
+TEST(Checkpoint, AnotherArchitectureIsAClearOneLineError) {
+  auto e = Engine::create(small_config(), 4);
+  ASSERT_TRUE(e);
+  std::string path = tmp_path("arch");
+  ASSERT_TRUE(e->save(path, {}));
+  ModelConfig other = small_config();
+  other.d_model = 48;
+  auto r = Engine::load(path, &other);
+  ASSERT_FALSE(r);
+  EXPECT_EQ(r.message(), "checkpoint " + path + ": another architecture: d_model 32 vs 48 (checkpoint vs expected)");
+
+  // A header whose config disagrees with the tensors (edited file): the tensor is named.
+  std::string text;
+  {
+    std::ifstream f(path, std::ios::binary);
+    text.assign(std::istreambuf_iterator<char>(f), std::istreambuf_iterator<char>());
+  }
+  std::string edited = text;
+  auto pos = edited.find("\"d_ff\":64");
+  ASSERT_NE(pos, std::string::npos);
+  edited.replace(pos, 9, "\"d_ff\":80");
+  std::string path2 = tmp_path("arch2");
+  {
+    std::ofstream f(path2, std::ios::binary);
+    f << edited;
+  }
+  auto r2 = Engine::load(path2);
+  ASSERT_FALSE(r2);
+  EXPECT_NE(r2.message().find("architecture mismatch: tensor 's1.block0.fc1_w' is [64, 32] in the file, [80, 32] in the model"), std::string::npos) << r2.message();
+  EXPECT_EQ(r2.message().find('\n'), std::string::npos);
+  // Truncated payload, wrong magic, missing file.
+  {
+    std::ofstream f(path2, std::ios::binary);
+    f << text.substr(0, text.size() - 100);
+  }
+  EXPECT_NE(Engine::load(path2).message().find("truncated"), std::string::npos);
+  {
+    std::ofstream f(path2, std::ios::binary);
+    f << "hello\n";
+  }
+  EXPECT_NE(Engine::load(path2).message().find("not a criticvla checkpoint"), std::string::npos);
+  EXPECT_NE(Engine::load(path2 + ".none").message().find("cannot open"), std::string::npos);
+  std::remove(path.c_str());
+  std::remove(path2.c_str());
+}
+
+// Synthetic task: 4 classes, each a fixed plan; the class is drawn as a coloured bar in a noisy
+// image, targets and speed are the same for all samples (so only the image tells the class).
+struct Synthetic {
+  std::vector<SensorFrame> frames;
+  std::vector<Plan> gt, rough;
+  std::vector<std::string> texts;
+};
+
+Plan class_plan(int k) {
+  const double curv[4] = {-0.8, -0.25, 0.25, 0.8}, v[4] = {2.0, 4.0, 6.0, 8.0};
+  Plan p;
+  for (int i = 0; i < kRoutePoints; ++i) p.route[i] = Vec2(i + 1.0, curv[k] * (i + 1.0) * (i + 1.0) / 40.0);
+  for (int i = 0; i < kSpeedPoints; ++i) p.speed[i] = Vec2(v[k] * 0.25 * (i + 1), 0.0);
+  return p;
+}
+
+Synthetic make_synthetic(int n) {
+  Synthetic s;
+  std::mt19937_64 rng(42);
+  for (int i = 0; i < n; ++i) {
+    int k = i % 4;
+    SensorFrame f;
+    f.step = i;
+    f.front.width = 64, f.front.height = 32, f.front.channels = 3;
+    f.front.data.resize(64 * 32 * 3);
+    for (auto& b : f.front.data) b = static_cast<uint8_t>(rng() % 96);
+    for (int y = 8 * k; y < 8 * k + 8; ++y)
+      for (int x = 0; x < 64; ++x) f.front.data[static_cast<size_t>((y * 64 + x) * 3 + (k % 3))] = 255;
+    f.speed = 5.0;
+    f.target_points = {Vec2(30, 0)};
+    s.frames.push_back(std::move(f));
+    Plan gt = class_plan(k), rough = gt;
+    // The rough plan: too fast (odd samples) or drifting left (even samples).
+    char buf[64];
+    std::string risk = "risk: collision=False speed=";
+    if (i % 2) {
+      for (auto& p : rough.speed) p *= 1.4;
+      risk += "True direction=False";
+      std::snprintf(buf, sizeof buf, " reduce speed from %.1f m/s to %.1f m/s", 1.4 * (k + 1) * 2.0, (k + 1) * 2.0);
+    } else {
+      for (int j = 0; j < kRoutePoints; ++j) rough.route[j].y() += 0.1 * j;
+      risk += "False direction=True";
+      std::snprintf(buf, sizeof buf, " maintain speed at %.1f m/s", (k + 1) * 2.0);
+    }
+    s.texts.push_back(risk + " pedestrian=False stop_sign=False traffic_light=False\naction:" + buf + ";" +
+                      (i % 2 ? " maintain direction" : " adjust direction to the right"));
+    s.gt.push_back(gt);
+    s.rough.push_back(rough);
+  }
+  return s;
+}
+
+double thread_cpu_s() {
+  timespec ts{};
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+  return static_cast<double>(ts.tv_sec) + ts.tv_nsec / 1e9;
+}
+
+// Bounds: Stage-1 SmoothL1 (route + speed) below 0.05 and a tenth of its start; Stage-2 CE below
+// 0.05 and refinement SmoothL1 below 0.02; greedy constrained decoding reproduces >= 22 of 24
+// critiques. 300 + 300 AdamW steps, ~15 s of one core.
+TEST(Model, TinyOverfitStage1ThenCritic) {
+  auto t0 = std::chrono::steady_clock::now();
+  double c0 = thread_cpu_s();
+  use_one_thread();
+  auto e = Engine::create(small_config(), 12);
+  ASSERT_TRUE(e);
+  auto& m = *e->impl().model;
+  const int n = 24;
+  Synthetic data = make_synthetic(n);
+  std::vector<const SensorFrame*> fp;
+  for (const auto& f : data.frames) fp.push_back(&f);
+  auto in = make_frame_batch(fp, e->config());
+  ASSERT_TRUE(in);
+  PlanBatch gt = make_plan_batch(data.gt), rough = make_plan_batch(data.rough);
+  auto tb = make_text_batch(data.texts, e->config());
+  ASSERT_TRUE(tb) << tb.message();
+
+  // Stage-1: all generator weights.
+  std::vector<Tensor> p1 = m.s1->parameters();
+  torch::optim::AdamW opt1(p1, torch::optim::AdamWOptions(3e-3).weight_decay(0.0));
+  float first1 = 0, last1 = 0;
+  for (int step = 0; step < 300; ++step) {
+    opt1.zero_grad();
+    auto l = stage1_loss(m.stage1(m.encode_context(*in)), gt);
+    l.total.backward();
+    torch::nn::utils::clip_grad_norm_(p1, 1.0);
+    opt1.step();
+    if (step == 0) first1 = l.total.item<float>();
+    last1 = l.total.item<float>();
+  }
+  std::printf("stage-1 overfit: loss %.4f -> %.4f\n", first1, last1);
+  EXPECT_LT(last1, 0.05f);
+  EXPECT_LT(last1, first1 / 10);
+
+  // Stage-2 on the given rough plans: critic weights only, Stage-1 frozen.
+  for (auto& p : m.s1->parameters()) p.set_requires_grad(false);
+  Tensor ctx;
+  PlanBatch a0_before;
+  {
+    torch::NoGradGuard ng;
+    ctx = m.encode_context(*in);
+    a0_before = m.stage1(ctx);
+  }
+  std::vector<Tensor> p2 = m.critic_->parameters();
+  torch::optim::AdamW opt2(p2, torch::optim::AdamWOptions(3e-3).weight_decay(0.0));
+  Losses first2, last2;
+  for (int step = 0; step < 300; ++step) {
+    opt2.zero_grad();
+    auto l = critic_loss(m.critic(ctx, rough, &*tb, CriticMode::Language), &*tb, gt);
+    l.total.backward();
+    torch::nn::utils::clip_grad_norm_(p2, 1.0);
+    opt2.step();
+    if (step == 0) first2 = l;
+    last2 = l;
+  }
+  std::printf("stage-2 overfit: CE %.4f -> %.4f, route %.4f -> %.4f, speed %.4f -> %.4f\n",
+              first2.lang.item<float>(), last2.lang.item<float>(), first2.route.item<float>(),
+              last2.route.item<float>(), first2.speed.item<float>(), last2.speed.item<float>());
+  EXPECT_LT(last2.lang.item<float>(), 0.05f);
+  EXPECT_LT(last2.route.item<float>() + last2.speed.item<float>(), 0.02f);
+  {
+    torch::NoGradGuard ng;
+    PlanBatch a0_after = m.stage1(ctx);
+    EXPECT_TRUE(torch::equal(a0_before.route, a0_after.route));
+  }
+  // Greedy constrained decoding reproduces the critiques.
+  int exact = 0;
+  auto& impl = e->impl();
+  for (int i = 0; i < n; ++i) {
+    c10::InferenceMode guard;
+    std::string text;
+    bool wf = false;
+    int steps = 0, tokens = 0;
+    PlanBatch a0{rough.route.narrow(0, i, 1), rough.speed.narrow(0, i, 1)};
+    PlanBatch r = impl.critic_step(ctx.narrow(0, i, 1), a0, EngineSettings{}, &text, &wf, &steps, &tokens);
+    exact += text == data.texts[static_cast<size_t>(i)];
+    EXPECT_LT((r.route - gt.route.narrow(0, i, 1)).abs().max().item<float>(), 0.5f);
+  }
+  std::printf("decoded critiques equal to the targets: %d / %d\n", exact, n);
+  EXPECT_GE(exact, n - 2);
+  double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  double cpu = thread_cpu_s() - c0;
+  std::printf("overfit test: %.1f s wall, %.1f s CPU\n", secs, cpu);
+  EXPECT_LT(cpu, 60.0);
+}
+
+}  // namespace
+}  // namespace cvla::model

@@ -1,0 +1,540 @@
+#include "web/site.h"
+
+#include <fmt/format.h>
+
+#include <algorithm>
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <map>
+#include <nlohmann/json.hpp>
+#include <set>
+
+#include "results/abilities.h"
+#include "results/scoring.h"
+
+namespace cvla::web {
+
+namespace fs = std::filesystem;
+
+std::string html_escape(const std::string& s) {
+  std::string o;
+  o.reserve(s.size() + 8);
+  for (char c : s) {
+    switch (c) {
+      case '&': o += "&amp;"; break;
+      case '<': o += "&lt;"; break;
+      case '>': o += "&gt;"; break;
+      case '"': o += "&quot;"; break;
+      case '\'': o += "&#39;"; break;
+      default: o += c;
+    }
+  }
+  return o;
+}
+
+namespace {
+
+using H = std::string;
+H esc(const std::string& s) { return html_escape(s); }
+
+const char* kCss =
+    "body{font-family:system-ui,sans-serif;margin:0 auto;max-width:1100px;padding:8px;color:#222}"
+    "table{border-collapse:collapse;margin:8px 0;font-size:14px}"
+    "td,th{border:1px solid #ccc;padding:3px 6px;text-align:right}"
+    "td:first-child,th:first-child{text-align:left}"
+    ".wrap{overflow-x:auto;max-width:100%}"
+    "tr.ref td{background:#f3f3f3;font-style:italic}"
+    ".inc{color:#b00;font-weight:bold}.bad{color:#b00;font-weight:bold}"
+    "svg{max-width:100%;height:auto}";
+
+H page(const std::string& title, const H& body) {
+  return "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
+         "<meta name=\"viewport\" content=\"width=device-width,initial-scale=1\">"
+         "<title>" +
+         esc(title) + "</title><style>" + kCss + "</style></head><body>\n" + body +
+         "\n</body></html>\n";
+}
+
+Status write_file(const fs::path& p, const std::string& text) {
+  std::ofstream f(p, std::ios::binary);
+  f << text;
+  f.close();
+  if (!f) return Status::error("cannot write " + p.string());
+  return Status::ok();
+}
+
+std::string num(double v, int dp = 2) {
+  if (std::isnan(v)) return "-";
+  return fmt::format("{:.{}f}", v, dp);
+}
+
+// mean ± std, scaled.
+H pm(const SeedStat& s, double scale) {
+  if (s.n == 0 || std::isnan(s.mean)) return "-";
+  return num(s.mean * scale) + " ± " + num(s.std * scale);
+}
+
+const char* kPalette[] = {"#1f77b4", "#ff7f0e", "#2ca02c", "#d62728",
+                          "#9467bd", "#8c564b", "#e377c2", "#7f7f7f"};
+
+std::string route_page_name(int64_t run, int route) {
+  return fmt::format("route-{}-{}.html", run, route);
+}
+
+struct Paper {
+  bool ok = false;
+  std::string note;
+  nlohmann::json j;
+};
+
+Paper load_paper(const std::string& path) {
+  Paper p;
+  std::ifstream f(path);
+  if (!f) {
+    p.note = "reference rows unavailable (no " + path + ")";
+    return p;
+  }
+  try {
+    p.j = nlohmann::json::parse(f);
+    p.ok = p.j.contains("table1_main") && p.j.contains("table3_multi_ability");
+    if (!p.ok) p.note = "reference rows unavailable (unexpected layout of " + path + ")";
+  } catch (const std::exception& e) {
+    p.note = "reference rows unavailable (" + path + " is not JSON)";
+  }
+  return p;
+}
+
+std::string cell(const nlohmann::json& v) {
+  if (v.is_number()) return num(v.get<double>());
+  if (v.is_string()) return esc(v.get<std::string>());
+  return "-";
+}
+
+// The scenario success chart: groups per scenario type, one bar per variant.
+H scenario_chart(const std::vector<VariantSummary>& vs) {
+  std::set<std::string> types;
+  for (const auto& v : vs)
+    for (const auto& [name, st] : v.figures)
+      if (name.rfind("scenario.", 0) == 0 && name.size() > 22 &&
+          name.compare(name.size() - 13, 13, ".success_rate") == 0)
+        types.insert(name.substr(9, name.size() - 9 - 13));
+  if (types.empty() || vs.empty()) return "<p>No scenario results.</p>";
+  const int bar = 14, gap = 10, left = 170, width = 420;
+  int group_h = bar * int(vs.size()) + gap;
+  int h = 30 + group_h * int(types.size()) + 20 * int(vs.size());
+  H s = fmt::format(
+      "<svg id=\"scenario-chart\" xmlns=\"http://www.w3.org/2000/svg\" viewBox=\"0 0 {} {}\" "
+      "width=\"{}\" height=\"{}\" role=\"img\" aria-label=\"Per-scenario success rate\">",
+      left + width + 70, h, left + width + 70, h);
+  s += fmt::format("<text x=\"{}\" y=\"14\" font-size=\"12\">success rate (%), mean over seeds</text>",
+                   left);
+  int y = 24;
+  for (const auto& t : types) {
+    s += fmt::format("<text x=\"{}\" y=\"{}\" font-size=\"11\" text-anchor=\"end\">{}</text>",
+                     left - 6, y + group_h / 2, esc(t));
+    for (size_t i = 0; i < vs.size(); ++i) {
+      SeedStat st = vs[i].figure("scenario." + t + ".success_rate");
+      double v = (st.n == 0 || std::isnan(st.mean)) ? 0 : st.mean * 100;
+      double w = width * std::clamp(v, 0.0, 100.0) / 100.0;
+      s += fmt::format(
+          "<rect class=\"bar\" x=\"{}\" y=\"{}\" width=\"{:.1f}\" height=\"{}\" fill=\"{}\">"
+          "<title>{} / {}: {}</title></rect>",
+          left, y, w, bar - 2, kPalette[i % 8], esc(vs[i].variant), esc(t), num(v, 1));
+      s += fmt::format("<text x=\"{:.1f}\" y=\"{}\" font-size=\"10\">{}</text>", left + w + 3,
+                       y + bar - 4, st.n ? num(v, 1) : "-");
+      y += bar;
+    }
+    y += gap;
+  }
+  for (size_t i = 0; i < vs.size(); ++i) {
+    s += fmt::format("<rect x=\"{}\" y=\"{}\" width=\"10\" height=\"10\" fill=\"{}\"/>"
+                     "<text x=\"{}\" y=\"{}\" font-size=\"11\">{}</text>",
+                     left, y + 2, kPalette[i % 8], left + 14, y + 11, esc(vs[i].variant));
+    y += 20;
+  }
+  return s + "</svg>";
+}
+
+struct CampaignData {
+  CampaignInfo info;
+  std::vector<RunInfo> runs;
+  std::vector<RunEntry> entries;
+  std::vector<VariantSummary> variants;
+};
+
+Result<CampaignData> load_campaign(Store& store, const CampaignInfo& c) {
+  CampaignData d;
+  d.info = c;
+  auto rs = store.runs(c.id);
+  if (!rs) return rs.status();
+  d.runs = *rs;
+  for (const auto& r : d.runs) {
+    auto e = score_stored_run(store, r.id);
+    if (!e) return e.status();
+    d.entries.push_back(std::move(*e));
+  }
+  d.variants = summarize_variants(d.entries);
+  return d;
+}
+
+H campaign_page(const CampaignData& d, const Paper& paper) {
+  H b = fmt::format("<p><a href=\"index.html\">All campaigns</a></p><h1>Campaign {} — {}</h1>",
+                    d.info.id, esc(d.info.name));
+  std::string tags;
+  for (const auto& t : d.info.tags) tags += (tags.empty() ? "" : ", ") + t;
+  b += fmt::format("<p>code {} · host {} · started {} · {} · tags: {}</p>", esc(d.info.code_version),
+                   esc(d.info.host), esc(d.info.started),
+                   d.info.finished.empty() ? "<span class=\"inc\">not finished</span>"
+                                           : "finished " + esc(d.info.finished),
+                   tags.empty() ? "-" : esc(tags));
+  // Table 1.
+  b += "<h2>Leaderboard (Table 1 shape)</h2><p>Our rows: mean ± std (sample, n−1) over seeds; "
+       "n = runs (seeds). DS and Efficiency/Comfortness as in Bench2Drive; SR and Comfortness "
+       "in %.</p>";
+  b += "<div class=\"wrap\"><table id=\"leaderboard\"><thead><tr><th>Method / variant</th>"
+       "<th>Source</th><th>DS</th><th>SR (%)</th><th>Efficiency</th><th>Comfortness</th>"
+       "<th>n</th><th>Status</th></tr></thead><tbody>";
+  for (const auto& v : d.variants) {
+    int n = int(v.runs.size());
+    b += fmt::format(
+        "<tr class=\"ours\"><td>{}</td><td>criticvla (sim)</td><td>{}</td><td>{}</td><td>{}</td>"
+        "<td>{}</td><td>{}</td><td>{}</td></tr>",
+        esc(v.variant), pm(v.figure("driving_score"), 1), pm(v.figure("success_rate"), 100),
+        pm(v.figure("efficiency"), 1), pm(v.figure("comfort"), 100), n,
+        v.incomplete_runs ? fmt::format("<span class=\"inc\">incomplete ({} of {} runs)</span>",
+                                        v.incomplete_runs, n)
+                          : "complete");
+  }
+  if (paper.ok) {
+    const auto& t = paper.j["table1_main"];
+    for (const auto& row : t["rows"]) {
+      if (!row.is_array() || row.size() < 7) continue;
+      b += fmt::format(
+          "<tr class=\"ref\"><td>{}</td><td>CARLA (paper)</td><td>{}</td><td>{}</td><td>{}</td>"
+          "<td>{}</td><td>3</td><td>reference</td></tr>",
+          cell(row[0]), cell(row[3]), cell(row[4]), cell(row[5]), cell(row[6]));
+    }
+  }
+  b += "</tbody></table></div>";
+  if (!paper.ok) b += "<p>" + esc(paper.note) + "</p>";
+  // Table 3.
+  b += "<h2>Multi-ability (Table 3 shape, %)</h2><div class=\"wrap\"><table id=\"abilities\">"
+       "<thead><tr><th>Method / variant</th><th>Source</th>";
+  const std::vector<std::string> order = {"Merging", "Overtaking", "Emergency_Brake", "Give_Way",
+                                          "Traffic_Signs"};
+  for (const auto& a : order) b += "<th>" + esc(a) + "</th>";
+  b += "<th>Mean</th></tr></thead><tbody>";
+  for (const auto& v : d.variants) {
+    b += "<tr class=\"ours\"><td>" + esc(v.variant) + "</td><td>criticvla (sim)</td>";
+    for (const auto& a : order) b += "<td>" + pm(v.figure("ability." + a), 100) + "</td>";
+    b += "<td>" + pm(v.figure("ability.mean"), 100) + "</td></tr>";
+  }
+  if (paper.ok) {
+    for (const auto& row : paper.j["table3_multi_ability"]["rows"]) {
+      if (!row.is_array() || row.size() < 7) continue;
+      b += "<tr class=\"ref\"><td>" + cell(row[0]) + "</td><td>CARLA (paper)</td>";
+      for (int i = 1; i <= 6; ++i) b += "<td>" + cell(row[i]) + "</td>";
+      b += "</tr>";
+    }
+  }
+  b += "</tbody></table></div>";
+  // Chart.
+  b += "<h2>Per-scenario success</h2><div class=\"wrap\">" + scenario_chart(d.variants) + "</div>";
+  // Runs and routes.
+  b += "<h2>Runs</h2>";
+  for (const auto& e : d.entries) {
+    const RunScore& s = e.score;
+    b += fmt::format("<h3>Run {} — {} seed {}</h3><p>DS {} · SR {}% · {}/{} routes{}</p>", e.run_id,
+                     esc(e.variant), e.seed, num(s.driving_score), num(s.success_rate * 100),
+                     s.present, s.planned,
+                     s.complete ? "" : " <span class=\"inc\">incomplete</span>");
+  }
+  return b;
+}
+
+H route_timeline(const nlohmann::json& events, double duration) {
+  double tmax = duration;
+  for (const auto& e : events)
+    if (e.contains("time") && e["time"].is_number()) tmax = std::max(tmax, e["time"].get<double>());
+  if (tmax <= 0) tmax = 1;
+  const int left = 20, width = 660;
+  int h = 70 + 16 * int(events.size());
+  H s = fmt::format(
+      "<svg id=\"timeline\" xmlns=\"http://www.w3.org/2000/svg\" viewBox=\"0 0 720 {}\" "
+      "width=\"720\" height=\"{}\" role=\"img\" aria-label=\"Infraction timeline\">"
+      "<line x1=\"{}\" y1=\"30\" x2=\"{}\" y2=\"30\" stroke=\"#444\"/>"
+      "<text x=\"{}\" y=\"48\" font-size=\"11\">0 s</text>"
+      "<text x=\"{}\" y=\"48\" font-size=\"11\" text-anchor=\"end\">{} s</text>",
+      h, h, left, left + width, left, left + width, num(tmax, 1));
+  int i = 0;
+  for (const auto& e : events) {
+    double t = e.contains("time") && e["time"].is_number() ? e["time"].get<double>() : 0;
+    std::string kind = e.contains("kind") && e["kind"].is_string() ? e["kind"].get<std::string>() : "?";
+    double x = left + width * t / tmax;
+    s += fmt::format(
+        "<circle class=\"event\" cx=\"{:.1f}\" cy=\"30\" r=\"5\" fill=\"#d62728\"><title>{} at {} s"
+        "</title></circle><text x=\"{}\" y=\"{}\" font-size=\"11\">{} s: {}</text>",
+        x, esc(kind), num(t, 2), left, 66 + 16 * i, num(t, 2), esc(kind));
+    ++i;
+  }
+  return s + "</svg>";
+}
+
+H route_page(const RunInfo& run, const CampaignInfo& c, const StoredResult& r,
+             const RouteFigures& f) {
+  H b = fmt::format("<p><a href=\"campaign-{}.html\">Campaign {}</a></p>", c.id, esc(c.name));
+  b += fmt::format("<h1>Route {} — {}</h1><p>run {} · variant {} · seed {} · attempt {}</p>",
+                   r.route_index, esc(f.route_id), run.id, esc(run.variant), run.seed, r.attempt);
+  b += "<div class=\"wrap\"><table id=\"figures\"><tbody>";
+  auto row = [&](const std::string& k, const std::string& v) {
+    b += "<tr><th>" + esc(k) + "</th><td>" + esc(v) + "</td></tr>";
+  };
+  row("Status", f.status);
+  row("Scenario", f.scenario_name + " (" + f.scenario_type + ")");
+  row("Driving score", num(f.score));
+  row("Route completion", num(f.route_completion));
+  row("Penalty", num(f.penalty, 4));
+  row("Success", f.success ? "yes" : "no");
+  row("Efficiency", f.efficiency < 0 ? "-" : num(f.efficiency));
+  row("Comfort", f.comfort < 0 ? "-" : num(f.comfort * 100));
+  row("Infractions", std::to_string(f.num_infractions));
+  row("Route length (m)", num(f.route_length, 1));
+  row("Game time (s)", num(f.duration_game, 1));
+  b += "</tbody></table></div>";
+  nlohmann::json events = nlohmann::json::array();
+  if (r.record.contains("criticvla") && r.record["criticvla"].is_object() &&
+      r.record["criticvla"].contains("events") && r.record["criticvla"]["events"].is_array())
+    events = r.record["criticvla"]["events"];
+  b += "<h2>Infraction timeline</h2>";
+  if (events.empty())
+    b += "<p>No events recorded.</p>";
+  b += "<div class=\"wrap\">" + route_timeline(events, f.duration_game) + "</div>";
+  if (r.record.contains("infractions") && r.record["infractions"].is_object()) {
+    b += "<h2>Infraction messages</h2><ul>";
+    for (const auto& [k, list] : r.record["infractions"].items())
+      if (list.is_array())
+        for (const auto& m : list)
+          if (m.is_string()) b += "<li>" + esc(k) + ": " + esc(m.get<std::string>()) + "</li>";
+    b += "</ul>";
+  }
+  return b;
+}
+
+double incbeta_cf(double a, double b, double x) {
+  const double eps = 1e-14, tiny = 1e-300;
+  double qab = a + b, qap = a + 1, qam = a - 1, c = 1, d = 1 - qab * x / qap;
+  if (std::fabs(d) < tiny) d = tiny;
+  d = 1 / d;
+  double h = d;
+  for (int m = 1; m <= 300; ++m) {
+    int m2 = 2 * m;
+    double aa = m * (b - m) * x / ((qam + m2) * (a + m2));
+    d = 1 + aa * d;
+    if (std::fabs(d) < tiny) d = tiny;
+    c = 1 + aa / c;
+    if (std::fabs(c) < tiny) c = tiny;
+    d = 1 / d;
+    h *= d * c;
+    aa = -(a + m) * (qab + m) * x / ((a + m2) * (qap + m2));
+    d = 1 + aa * d;
+    if (std::fabs(d) < tiny) d = tiny;
+    c = 1 + aa / c;
+    if (std::fabs(c) < tiny) c = tiny;
+    d = 1 / d;
+    double del = d * c;
+    h *= del;
+    if (std::fabs(del - 1) < eps) break;
+  }
+  return h;
+}
+
+// Regularized incomplete beta I_x(a, b).
+double incbeta(double a, double b, double x) {
+  if (x <= 0) return 0;
+  if (x >= 1) return 1;
+  double bt = std::exp(std::lgamma(a + b) - std::lgamma(a) - std::lgamma(b) + a * std::log(x) +
+                       b * std::log(1 - x));
+  if (x < (a + 1) / (a + b + 2)) return bt * incbeta_cf(a, b, x) / a;
+  return 1 - bt * incbeta_cf(b, a, 1 - x) / b;
+}
+
+H nightly_page(const std::vector<CampaignData>& nightly) {
+  H b = "<p><a href=\"index.html\">All campaigns</a></p><h1>Nightly dashboard</h1>";
+  b += "<p>Regression rule: a metric regresses when the newest nightly campaign's mean is below "
+       "the previous one's, Welch's t-test on the per-seed values gives p &lt; 0.05, AND the drop "
+       "is larger than max(the two seed standard deviations). Band: mean ± std over seeds.</p>";
+  if (nightly.empty()) return b + "<p>No campaigns tagged nightly.</p>";
+  struct M { const char* name; const char* label; double scale; };
+  const M metrics[] = {{"driving_score", "DS", 1}, {"success_rate", "SR (%)", 100},
+                       {"efficiency", "Efficiency", 1}, {"comfort", "Comfortness (%)", 100}};
+  for (const auto& m : metrics) {
+    std::vector<SeedStat> st;
+    std::vector<std::vector<double>> vals;
+    for (const auto& d : nightly) {
+      std::vector<double> v;
+      for (const auto& e : d.entries)
+        for (const auto& [k, x] : run_figures(e.score))
+          if (k == m.name && !std::isnan(x)) v.push_back(x * m.scale);
+      st.push_back(seed_stat(v));
+      vals.push_back(v);
+    }
+    double lo = 1e300, hi = -1e300;
+    for (const auto& s : st)
+      if (s.n) lo = std::min(lo, s.mean - s.std), hi = std::max(hi, s.mean + s.std);
+    if (lo > hi) lo = 0, hi = 1;
+    if (hi - lo < 1e-9) lo -= 1, hi += 1;
+    const int W = 640, Hh = 200, L = 50, T = 10;
+    size_t n = nightly.size();
+    auto X = [&](size_t i) { return L + (n == 1 ? W / 2.0 : double(W) * i / (n - 1)); };
+    auto Y = [&](double v) { return T + Hh - Hh * (v - lo) / (hi - lo); };
+    H svg = fmt::format(
+        "<svg class=\"nightly\" xmlns=\"http://www.w3.org/2000/svg\" viewBox=\"0 0 {} {}\" "
+        "width=\"{}\" height=\"{}\"><text x=\"4\" y=\"{}\" font-size=\"10\">{}</text>"
+        "<text x=\"4\" y=\"{}\" font-size=\"10\">{}</text>",
+        W + L + 20, Hh + 50, W + L + 20, Hh + 50, T + 8, num(hi), T + Hh, num(lo));
+    std::string band_up, band_dn, line;
+    for (size_t i = 0; i < n; ++i) {
+      if (!st[i].n) continue;
+      band_up += fmt::format("{:.1f},{:.1f} ", X(i), Y(st[i].mean + st[i].std));
+      band_dn = fmt::format("{:.1f},{:.1f} ", X(i), Y(st[i].mean - st[i].std)) + band_dn;
+      line += fmt::format("{:.1f},{:.1f} ", X(i), Y(st[i].mean));
+    }
+    svg += "<polygon points=\"" + band_up + band_dn + "\" fill=\"#1f77b4\" opacity=\"0.2\"/>";
+    svg += "<polyline points=\"" + line + "\" fill=\"none\" stroke=\"#1f77b4\" stroke-width=\"2\"/>";
+    for (size_t i = 0; i < n; ++i)
+      svg += fmt::format("<text x=\"{:.1f}\" y=\"{}\" font-size=\"9\" text-anchor=\"middle\">{}</text>",
+                         X(i), T + Hh + 20, esc(nightly[i].info.started.substr(0, 10)));
+    svg += "</svg>";
+    b += "<h2>" + esc(m.label) + "</h2><div class=\"wrap\">" + svg + "</div>";
+    if (n >= 2) {
+      Comparison c = compare_seeds(vals[n - 2], vals[n - 1]);
+      b += fmt::format("<p class=\"{}\">newest {} vs previous {}: p = {}, {}</p>",
+                       c.regression ? "bad" : "ok", pm(st[n - 1], 1), pm(st[n - 2], 1),
+                       num(c.p, 4), c.regression ? "REGRESSION" : "no regression");
+    }
+  }
+  return b;
+}
+
+bool has_tag(const CampaignInfo& c, const std::string& t) {
+  return std::find(c.tags.begin(), c.tags.end(), t) != c.tags.end();
+}
+
+}  // namespace
+
+double welch_p_value(const std::vector<double>& a, const std::vector<double>& b) {
+  SeedStat sa = seed_stat(a), sb = seed_stat(b);
+  if (sa.n < 2 || sb.n < 2) return 1;
+  double va = sa.std * sa.std / sa.n, vb = sb.std * sb.std / sb.n;
+  double diff = sa.mean - sb.mean;
+  if (va + vb <= 0) return std::fabs(diff) > 0 ? 0 : 1;
+  double t = diff / std::sqrt(va + vb);
+  double df = (va + vb) * (va + vb) /
+              (va * va / (sa.n - 1) + vb * vb / (sb.n - 1));
+  return incbeta(df / 2, 0.5, df / (df + t * t));
+}
+
+Comparison compare_seeds(const std::vector<double>& prev, const std::vector<double>& now,
+                         double alpha) {
+  Comparison c;
+  SeedStat a = seed_stat(prev), b = seed_stat(now);
+  c.prev_mean = a.mean, c.new_mean = b.mean, c.prev_std = a.std, c.new_std = b.std;
+  c.prev_n = a.n, c.new_n = b.n;
+  c.p = welch_p_value(prev, now);
+  double drop = a.mean - b.mean;
+  c.regression = a.n >= 2 && b.n >= 2 && drop > 0 && c.p < alpha && drop > std::max(a.std, b.std);
+  return c;
+}
+
+Result<std::vector<double>> campaign_metric(Store& store, int64_t campaign_id,
+                                            const std::string& metric) {
+  auto rs = store.runs(campaign_id);
+  if (!rs) return rs.status();
+  std::vector<double> out;
+  bool known = false;
+  for (const auto& r : *rs) {
+    auto e = score_stored_run(store, r.id);
+    if (!e) return e.status();
+    for (const auto& [k, v] : run_figures(e->score))
+      if (k == metric) {
+        known = true;
+        if (!std::isnan(v)) out.push_back(v);
+      }
+  }
+  if (!known && !rs->empty()) return Status::error("unknown metric '" + metric + "'");
+  return out;
+}
+
+Result<SiteStats> build_site(Store& store, const std::string& out_dir, const SiteOptions& opt) {
+  std::error_code ec;
+  fs::create_directories(out_dir, ec);
+  if (ec) return Status::error("cannot create " + out_dir + ": " + ec.message());
+  SiteStats stats;
+  Paper paper = load_paper(opt.paper_results);
+  auto cs = store.campaigns();
+  if (!cs) return cs.status();
+  H index = "<h1>criticvla results</h1><p><a href=\"nightly.html\">Nightly dashboard</a></p>"
+            "<div class=\"wrap\"><table id=\"campaigns\"><thead><tr><th>Campaign</th><th>Id</th>"
+            "<th>Started</th><th>Finished</th><th>Runs</th><th>Tags</th></tr></thead><tbody>";
+  std::vector<CampaignData> nightly;
+  for (const auto& c : *cs) {
+    auto d = load_campaign(store, c);
+    if (!d) return d.status();
+    std::string tags;
+    for (const auto& t : c.tags) tags += (tags.empty() ? "" : ", ") + t;
+    index += fmt::format(
+        "<tr><td><a href=\"campaign-{}.html\">{}</a></td><td>{}</td><td>{}</td><td>{}</td>"
+        "<td>{}</td><td>{}</td></tr>",
+        c.id, esc(c.name), c.id, esc(c.started), c.finished.empty() ? "running" : esc(c.finished),
+        d->runs.size(), esc(tags));
+    H body = campaign_page(*d, paper);
+    // Route links per run (replaces the empty run tables' placeholder).
+    H links;
+    for (const auto& r : d->runs) {
+      auto results = store.results(r.id);
+      if (!results) return results.status();
+      links += fmt::format("<h3>Routes of run {} ({} seed {})</h3><div class=\"wrap\"><table "
+                           "class=\"routes\"><thead><tr><th>Route</th><th>Scenario</th><th>Status"
+                           "</th><th>DS</th><th>RC</th><th>Infractions</th></tr></thead><tbody>",
+                           r.id, esc(r.variant), r.seed);
+      for (const auto& res : *results) {
+        auto f = route_figures(res.record);
+        if (!f) continue;
+        links += fmt::format(
+            "<tr><td><a href=\"{}\">{}</a></td><td>{}</td><td>{}</td><td>{}</td><td>{}</td>"
+            "<td>{}</td></tr>",
+            route_page_name(r.id, res.route_index), res.route_index, esc(f->scenario_name),
+            esc(f->status), num(f->score), num(f->route_completion), f->num_infractions);
+        if (opt.route_pages) {
+          Status w = write_file(fs::path(out_dir) / route_page_name(r.id, res.route_index),
+                                page("Route " + f->route_id, route_page(r, c, res, *f)));
+          if (!w) return w;
+          ++stats.pages;
+        }
+        ++stats.routes;
+      }
+      links += "</tbody></table></div>";
+      ++stats.runs;
+    }
+    Status w = write_file(fs::path(out_dir) / fmt::format("campaign-{}.html", c.id),
+                          page("Campaign " + c.name, body + "<h2>Routes</h2>" + links));
+    if (!w) return w;
+    ++stats.pages;
+    ++stats.campaigns;
+    if (has_tag(c, "nightly")) nightly.push_back(std::move(*d));
+  }
+  index += "</tbody></table></div>";
+  if (cs->empty()) index += "<p>No campaigns stored.</p>";
+  Status w = write_file(fs::path(out_dir) / "index.html", page("criticvla results", index));
+  if (!w) return w;
+  std::sort(nightly.begin(), nightly.end(), [](const CampaignData& a, const CampaignData& b) {
+    return a.info.started != b.info.started ? a.info.started < b.info.started : a.info.id < b.info.id;
+  });
+  w = write_file(fs::path(out_dir) / "nightly.html", page("Nightly dashboard", nightly_page(nightly)));
+  if (!w) return w;
+  stats.pages += 2;
+  return stats;
+}
+
+}  // namespace cvla::web

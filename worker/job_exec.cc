@@ -1,0 +1,90 @@
+#include "worker/job_exec.h"
+
+#include <fmt/format.h>
+#include <sys/resource.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <cstdlib>
+#include <thread>
+
+#include "worker/route_job.h"
+
+namespace cvla {
+
+namespace {
+
+bool is_hook_key(const std::string& k) {
+  return k.rfind("sim.crash_worker", 0) == 0 || k == "sim.hang_worker" || k == "sim.duplicate_result";
+}
+
+bool truthy(const std::map<std::string, std::string>& s, const char* key) {
+  auto it = s.find(key);
+  return it != s.end() && (it->second == "1" || it->second == "true" || it->second == "on");
+}
+
+}  // namespace
+
+FaultHooks fault_hooks(const proto::Job& job) {
+  FaultHooks h;
+  const auto& s = job.settings;
+  h.crash = truthy(s, "sim.crash_worker");
+  if (auto it = s.find("sim.crash_worker_route"); h.crash && it != s.end())
+    h.crash = std::atoi(it->second.c_str()) == job.route;
+  if (auto it = s.find("sim.crash_worker_attempts"); h.crash && it != s.end())
+    h.crash = job.attempt <= std::atoi(it->second.c_str());
+  h.hang = truthy(s, "sim.hang_worker");
+  h.duplicate_result = truthy(s, "sim.duplicate_result");
+  return h;
+}
+
+std::map<std::string, std::string> without_fault_hooks(const std::map<std::string, std::string>& settings) {
+  std::map<std::string, std::string> out;
+  for (const auto& [k, v] : settings)
+    if (!is_hook_key(k)) out[k] = v;
+  return out;
+}
+
+JobOutcome execute_job(const proto::Job& job, const std::string& cache_dir) {
+  auto t0 = std::chrono::steady_clock::now();
+  JobOutcome o;
+  if (job.kind != "route") {
+    o.error_class = "unknown_kind";
+    o.text = fmt::format("unknown job kind '{}' (this worker runs: route)", job.kind);
+    return o;
+  }
+  FaultHooks h = fault_hooks(job);
+  if (h.crash) {
+    std::fprintf(stderr, "worker: fault hook sim.crash_worker: aborting on job %s attempt %d\n", job.id.c_str(),
+                 job.attempt);
+    std::fflush(stderr);
+    struct rlimit no_core {0, 0};
+    setrlimit(RLIMIT_CORE, &no_core);  // a deliberate crash needs no core file
+    std::abort();
+  }
+  if (h.hang) {
+    std::fprintf(stderr, "worker: fault hook sim.hang_worker: hanging on job %s\n", job.id.c_str());
+    std::fflush(stderr);
+    for (;;) std::this_thread::sleep_for(std::chrono::hours(1));
+  }
+  RouteJob rj;
+  rj.suite = job.suite;
+  rj.route = job.route;
+  rj.seed = job.seed;
+  rj.agent = job.agent;
+  rj.settings = without_fault_hooks(job.settings);
+  rj.attempt = job.attempt;
+  rj.cache_dir = cache_dir;
+  auto rec = run_route_job(rj);
+  o.wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  if (!rec) {
+    o.error_class = "bad_input";
+    o.text = rec.message();
+    return o;
+  }
+  o.ok = true;
+  o.record = nlohmann::json::parse(to_json(*rec).dump());
+  return o;
+}
+
+}  // namespace cvla

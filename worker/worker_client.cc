@@ -1,0 +1,303 @@
+#include "worker/worker_client.h"
+
+#include <fmt/format.h>
+#include <unistd.h>
+#include <zmq.h>
+
+#include <atomic>
+#include <chrono>
+#include <cstdlib>
+#include <cstring>
+#include <iostream>
+#include <map>
+#include <memory>
+#include <random>
+#include <thread>
+
+#include "coordinator/zmq_skin.h"
+
+namespace cvla {
+
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+double since(Clock::time_point t) { return std::chrono::duration<double>(Clock::now() - t).count(); }
+
+std::string hostname() {
+  char buf[256] = {0};
+  if (gethostname(buf, sizeof buf - 1) != 0) return "unknown";
+  return buf;
+}
+
+struct Running {
+  proto::Job job;
+  std::thread thread;
+  std::shared_ptr<std::atomic<bool>> done;
+  std::shared_ptr<JobOutcome> outcome;
+  Clock::time_point started;
+};
+
+}  // namespace
+
+int run_worker(const WorkerOptions& opt, const JobRunner& runner, std::string* error) {
+  std::ostream& log = opt.log ? *opt.log : std::cerr;
+  const std::string host = hostname();
+  const std::string name = opt.name.empty() ? fmt::format("{}-{}", host, getpid()) : opt.name;
+  auto say = [&](const std::string& s) { log << "worker " << name << ": " << s << "\n" << std::flush; };
+
+  // CURVE keys: files first, then the environment (local workers of a CURVE coordinator).
+  std::string secret, server;
+  if (!opt.curve_secret_file.empty() || !opt.curve_server_file.empty()) {
+    if (opt.curve_secret_file.empty() || opt.curve_server_file.empty()) {
+      *error = "--curve-secret and --curve-server go together";
+      return 2;
+    }
+    auto s = zmqx::read_key_file(opt.curve_secret_file);
+    if (!s) return *error = "--curve-secret " + s.message(), 2;
+    auto p = zmqx::read_key_file(opt.curve_server_file);
+    if (!p) return *error = "--curve-server " + p.message(), 2;
+    secret = *s;
+    server = *p;
+  } else if (const char* s = std::getenv("CVLA_CURVE_SECRET")) {
+    const char* p = std::getenv("CVLA_CURVE_SERVER");
+    secret = s;
+    server = p ? p : "";
+    if (!zmqx::valid_z85_key(secret) || !zmqx::valid_z85_key(server)) {
+      *error = "CVLA_CURVE_SECRET / CVLA_CURVE_SERVER: not Z85 CURVE keys";
+      return 2;
+    }
+  }
+  std::string pub;
+  if (!secret.empty()) {
+    auto p = zmqx::public_from_secret(secret);
+    if (!p) return *error = "--curve-secret: " + p.message(), 2;
+    pub = *p;
+  }
+
+  zmq::context_t ctx(1);
+  std::unique_ptr<zmq::socket_t> sock, mon;
+  std::mt19937_64 rng(std::random_device{}() ^ static_cast<uint64_t>(getpid()));
+  const std::string rid = fmt::format("{}#{}#{:08x}", name.substr(0, 100), getpid(), rng() & 0xffffffffu);
+  try {
+    sock = std::make_unique<zmq::socket_t>(ctx, zmq::socket_type::dealer);
+    sock->set(zmq::sockopt::routing_id, rid);
+    sock->set(zmq::sockopt::linger, 0);
+    sock->set(zmq::sockopt::immediate, 1);  // queue only on a live connection: stale beats are dropped
+    sock->set(zmq::sockopt::reconnect_ivl, 100);
+    sock->set(zmq::sockopt::reconnect_ivl_max, 2000);
+    sock->set(zmq::sockopt::maxmsgsize, static_cast<int64_t>(proto::kMaxBodyBytes + 4096));
+    if (!secret.empty()) {
+      sock->set(zmq::sockopt::curve_serverkey, server);
+      sock->set(zmq::sockopt::curve_publickey, pub);
+      sock->set(zmq::sockopt::curve_secretkey, secret);
+    }
+    std::string mon_ep = fmt::format("inproc://cvla-worker-monitor-{}", getpid());
+    if (zmq_socket_monitor(sock->handle(), mon_ep.c_str(),
+                           ZMQ_EVENT_HANDSHAKE_FAILED_AUTH | ZMQ_EVENT_HANDSHAKE_FAILED_PROTOCOL |
+                               ZMQ_EVENT_HANDSHAKE_FAILED_NO_DETAIL | ZMQ_EVENT_HANDSHAKE_SUCCEEDED) != 0)
+      throw zmq::error_t();
+    mon = std::make_unique<zmq::socket_t>(ctx, zmq::socket_type::pair);
+    mon->set(zmq::sockopt::linger, 0);
+    mon->connect(mon_ep);
+    sock->connect(opt.connect);
+  } catch (const zmq::error_t& e) {
+    *error = fmt::format("--connect {}: {}", opt.connect, e.what());
+    return 2;
+  }
+  say(fmt::format("connecting to {}{}", opt.connect, secret.empty() ? "" : " (CURVE)"));
+
+  double beat = 1.0;
+  int dead_beats = 5;
+  auto last_heard = Clock::now(), last_beat = Clock::now() - std::chrono::hours(1);
+  auto last_ready = Clock::now() - std::chrono::hours(1);
+  bool heard = false, silent = false, need_ready = true, handshake_ok = false;
+  std::unique_ptr<Running> run;
+  struct Unacked {
+    std::string body;
+    Clock::time_point sent;
+  };
+  std::map<std::string, Unacked> unacked;  // job id -> encoded result, last sent
+  int jobs_done = 0;
+
+  auto send = [&](const proto::Message& m) { return zmqx::send_frames(*sock, {proto::encode(m)}).code == zmqx::Io::Ok; };
+  auto send_body = [&](const std::string& body) { return zmqx::send_frames(*sock, {body}).code == zmqx::Io::Ok; };
+  // Leaves at once, even with a job thread still running (it cannot be joined).
+  auto leave = [&](int code) {
+    log << std::flush;
+    if (run) {  // flush what is queued (e.g. the timeout error) for up to 200 ms, then go
+      sock->set(zmq::sockopt::linger, 200);
+      sock.reset();
+      mon.reset();
+      ctx.close();
+      std::_Exit(code);
+    }
+    return code;
+  };
+
+  while (true) {
+    if (need_ready && since(last_ready) >= (heard ? std::min(beat, 0.2) : 0.02)) {
+      proto::Message r = proto::make(proto::Type::Ready);
+      r.worker = name;
+      r.host = host;
+      r.pid = getpid();
+      r.kinds = {"route"};
+      r.job_id = run ? run->job.id : "";
+      last_ready = Clock::now();
+      if (send(r)) {
+        need_ready = false;
+        for (auto& [id, u] : unacked) {  // results the coordinator may lack
+          send_body(u.body);
+          u.sent = Clock::now();
+        }
+      }
+    }
+    auto readable = zmqx::wait_readable({sock.get(), mon.get()}, 20);
+    if (readable[1]) {
+      auto ev = zmqx::try_recv(*mon);
+      if (ev.code == zmqx::Io::Ok && !ev.frames.empty() && ev.frames[0].size() >= 6) {
+        uint16_t id;
+        std::memcpy(&id, ev.frames[0].data(), 2);
+        if (id == ZMQ_EVENT_HANDSHAKE_SUCCEEDED) {
+          handshake_ok = true;
+        } else if (id == ZMQ_EVENT_HANDSHAKE_FAILED_AUTH) {
+          *error = fmt::format("the coordinator at {} refused this worker's CURVE key (authentication failed)",
+                               opt.connect);
+          say(*error);
+          return leave(3);
+        } else if (id == ZMQ_EVENT_HANDSHAKE_FAILED_PROTOCOL) {
+          *error = fmt::format("handshake with {} failed (CURVE on one side only?)", opt.connect);
+          say(*error);
+          return leave(3);
+        } else if (!handshake_ok) {
+          say("handshake failed (wrong server key?); retrying");
+        }
+      }
+    }
+    if (readable[0]) {
+      for (int n = 0; n < 100; ++n) {
+        auto r = zmqx::try_recv(*sock);
+        if (r.code != zmqx::Io::Ok) break;
+        heard = true;
+        last_heard = Clock::now();
+        if (silent) {
+          say("coordinator is back");
+          silent = false;
+        }
+        if (r.frames.size() != 1) {
+          say("malformed message from the coordinator ignored");
+          continue;
+        }
+        auto m = proto::decode(r.frames[0]);
+        if (!m) {
+          say("message from the coordinator refused: " + m.message());
+          if (m.message().rfind("protocol version", 0) == 0) {
+            send(proto::make_error("", "protocol", m.message(), true));
+            *error = "coordinator " + m.message();
+            return leave(2);
+          }
+          continue;
+        }
+        if (m->heartbeat_s > 0) beat = m->heartbeat_s;
+        if (m->dead_beats > 0) dead_beats = m->dead_beats;
+        switch (m->type) {
+          case proto::Type::Job: {
+            if (run) {
+              send(proto::make_error(m->job.id, "busy", "already running job " + run->job.id, false));
+              break;
+            }
+            run = std::make_unique<Running>();
+            run->job = m->job;
+            run->done = std::make_shared<std::atomic<bool>>(false);
+            run->outcome = std::make_shared<JobOutcome>();
+            run->started = Clock::now();
+            say(fmt::format("job {} ({} {} route {} seed {} attempt {})", m->job.id, m->job.kind, m->job.suite,
+                            m->job.route, m->job.seed, m->job.attempt));
+            auto done = run->done;
+            auto out = run->outcome;
+            proto::Job job = m->job;
+            run->thread = std::thread([done, out, job, &runner] {
+              *out = runner(job);
+              done->store(true);
+            });
+            break;
+          }
+          case proto::Type::Ack:
+            unacked.erase(m->job_id);
+            break;
+          case proto::Type::Stop:
+            say("stop: " + (m->text.empty() ? std::string("campaign over") : m->text));
+            return leave(0);
+          case proto::Type::Error:
+            say(fmt::format("coordinator error ({}): {}", m->error_class, m->text));
+            if (m->fatal) {
+              *error = "coordinator: " + m->text;
+              return leave(2);
+            }
+            break;
+          case proto::Type::Heartbeat:
+            break;
+          default:
+            say(std::string("unexpected '") + proto::to_string(m->type) + "' from the coordinator ignored");
+        }
+      }
+    }
+    if (run && run->done->load()) {
+      run->thread.join();
+      JobOutcome o = *run->outcome;
+      const proto::Job job = run->job;
+      run.reset();
+      ++jobs_done;
+      if (o.ok) {
+        proto::Message res = proto::make(proto::Type::Result);
+        res.job_id = job.id;
+        res.record = o.record;
+        std::string body = proto::encode(res);
+        unacked[job.id] = Unacked{body, Clock::now()};
+        send_body(body);
+        if (fault_hooks(job).duplicate_result) {
+          say("fault hook sim.duplicate_result: sending the result twice");
+          send_body(body);
+        }
+        say(fmt::format("job {} -> {} DS {:.2f} in {:.2f} s", job.id, o.record.value("status", std::string("?")),
+                        o.record.contains("scores") ? o.record["scores"].value("score_composed", 0.0) : 0.0, o.wall_s));
+      } else {
+        send(proto::make_error(job.id, o.error_class, o.text, false));
+        say(fmt::format("job {} -> error {}: {}", job.id, o.error_class, o.text));
+      }
+    }
+    if (run && run->job.timeout_s > 0 && since(run->started) > run->job.timeout_s) {
+      std::string why = fmt::format("job {} ran past its {} s limit", run->job.id, run->job.timeout_s);
+      send(proto::make_error(run->job.id, "timeout", why, true));
+      say(why + "; exiting");
+      return leave(4);
+    }
+    if (opt.max_jobs > 0 && jobs_done >= opt.max_jobs && !run && unacked.empty()) {
+      say(fmt::format("{} jobs done (--max-jobs); exiting", jobs_done));
+      return 0;
+    }
+    if (!need_ready && since(last_beat) >= beat) {  // after `ready`, so the coordinator knows us first
+      proto::Message hb = proto::make(proto::Type::Heartbeat);
+      hb.job_id = run ? run->job.id : "";
+      send(hb);
+      last_beat = Clock::now();
+      for (auto& [id, u] : unacked)  // no ack for a while: send it again (stored once)
+        if (since(u.sent) >= beat * dead_beats) {
+          send_body(u.body);
+          u.sent = Clock::now();
+        }
+    }
+    double quiet = since(last_heard);
+    if (quiet > beat * dead_beats && since(last_ready) > beat * dead_beats) {
+      if (!silent && heard) say(fmt::format("coordinator silent for {} heartbeats; waiting for it", dead_beats));
+      silent = true;
+      need_ready = true;  // a restarted coordinator needs to learn about us
+    }
+    if (opt.idle_exit_s > 0 && !run && quiet > opt.idle_exit_s) {
+      say(fmt::format("no coordinator for {} s (--idle-exit); exiting", opt.idle_exit_s));
+      return 0;
+    }
+  }
+}
+
+}  // namespace cvla

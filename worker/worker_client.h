@@ -1,0 +1,44 @@
+// The worker process's side of the campaign protocol (coordinator/protocol.h): one DEALER socket
+// connected to the coordinator's ROUTER; jobs run one at a time on a job thread (one simulation
+// per process) while the main thread keeps heartbeating.
+//
+// Contract:
+// - Sends `ready` on start and again whenever the coordinator has been silent for dead_beats
+//   heartbeats (so a restarted coordinator learns it, including the job it is still running);
+//   heartbeats every heartbeat_s (the coordinator's values, once it has sent them).
+// - A result is kept and re-sent (every dead_beats beats) until the coordinator acks it, so a
+//   result survives a coordinator restart; the coordinator stores duplicates once.
+// - A job running longer than its timeout_s: the worker reports error class "timeout" and exits
+//   with code 4 (the job thread cannot be cancelled; a launcher starts a fresh worker).
+// - A job that arrives while one runs is answered with error class "busy".
+// - `stop` from the coordinator: exit 0. A fatal `error` (protocol version, refused): exit 2.
+//   CURVE authentication refused by the coordinator: exit 3 with a one-line reason.
+// - idle_exit_s > 0: exit 0 after that long without hearing from any coordinator.
+// - CURVE: the worker's secret key file (its public key is derived) and the coordinator's public
+//   key file; the environment variables CVLA_CURVE_SECRET / CVLA_CURVE_SERVER (Z85 text) are used
+//   when the files are not given (how a coordinator hands keys to its local workers).
+#pragma once
+#include <functional>
+#include <iosfwd>
+#include <string>
+
+#include "core/status.h"
+#include "worker/job_exec.h"
+
+namespace cvla {
+
+struct WorkerOptions {
+  std::string connect;  // e.g. tcp://127.0.0.1:5555, ipc:///tmp/x.ipc
+  std::string name;     // shown by the coordinator; default "<host>-<pid>"
+  std::string curve_secret_file, curve_server_file;
+  double idle_exit_s = 0;
+  int max_jobs = 0;           // exit 0 after this many jobs (0 = no limit)
+  std::ostream* log = nullptr;  // one line per event (default std::cerr)
+};
+
+using JobRunner = std::function<JobOutcome(const proto::Job&)>;
+
+// Returns the process exit code (see the contract); setup errors are 2 with `*error` set.
+int run_worker(const WorkerOptions& opt, const JobRunner& runner, std::string* error);
+
+}  // namespace cvla
