@@ -11,4 +11,7 @@ bash scripts/install_deps.sh
 bash scripts/build.sh
 export SUMO_HOME=${SUMO_HOME:-/usr/share/sumo}
 export OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1
-exec build/criticvla campaign run campaigns/smoke.toml --db out/main.db --resume "$@"
+build/criticvla campaign run campaigns/smoke.toml --db out/main.db --resume "$@"
+# The static HTML report of everything in the database (open out/report/index.html).
+build/criticvla report --db out/main.db --out out/report
+echo "report: out/report/index.html"
