@@ -519,9 +519,11 @@ class Coordinator {
       case proto::Type::Error:
         on_error(rid, m);
         return;
+      case proto::Type::Stop:  // a worker leaving on its own (--max-jobs, --idle-exit, Ctrl-C)
+        worker_left(rid);
+        return;
       case proto::Type::Job:
       case proto::Type::Ack:
-      case proto::Type::Stop:
         protocol_problem(rid, std::string("a worker does not send '") + proto::to_string(m.type) + "'", false);
         return;
     }
@@ -698,6 +700,19 @@ class Coordinator {
       fail_attempt(w.job, "worker " + w.name + " " + why);
   }
 
+  // A worker that says it is leaving (--max-jobs) is no death; a job it still held goes back.
+  void worker_left(const std::string& rid) {
+    auto it = workers_.find(rid);
+    if (it == workers_.end()) return;
+    WorkerState w = it->second;
+    workers_.erase(it);
+    if (!opt_.quiet) line(fmt::format("worker {} left", w.name));
+    if (w.job >= 0 && jobs_[w.job].s == JobState::S::Running && jobs_[w.job].worker == rid) {
+      jobs_[w.job].s = JobState::S::Queued;
+      queue_.push_front(w.job);
+    }
+  }
+
   // --- the loop -----------------------------------------------------------------------------------
   void beat() {
     auto now = Clock::now();
@@ -786,25 +801,44 @@ class Coordinator {
     }
   }
 
+  // Stop handshake: every known worker gets `stop` and answers `stop` as it leaves. The socket
+  // stays open until all have answered (or local ones exited) or 3 s pass, because libzmq may drop
+  // a message queued just before zmq_close even with a linger period (libzmq#1264).
   void stop_workers() {
     stopping_ = true;
     if (!router_) return;
     proto::Message stop = proto::make(proto::Type::Stop);
     stop.text = oc_.exit_code == 0 ? "campaign finished" : "campaign stopped";
-    for (const auto& [rid, w] : workers_) send(rid, stop);
-    // Local workers exit on the stop message; give them a moment, then make sure.
+    std::set<std::string> pending;
+    for (const auto& [rid, w] : workers_)
+      if (w.usable) {
+        send(rid, stop);
+        pending.insert(rid);
+      }
     auto deadline = Clock::now() + std::chrono::seconds(3);
-    while (!procs_.empty() && Clock::now() < deadline) {
+    while ((!procs_.empty() || !pending.empty()) && Clock::now() < deadline) {
       if (zmqx::wait_readable({router_.get()}, 20)[0]) {
-        for (int n = 0; n < 1000; ++n)  // drain; late results are dropped (resume reruns them)
-          if (zmqx::try_recv(*router_).code != zmqx::Io::Ok) break;
+        for (int n = 0; n < 1000; ++n) {  // late results are dropped (resume reruns them)
+          auto r = zmqx::try_recv(*router_);
+          if (r.code != zmqx::Io::Ok) break;
+          if (r.frames.size() != 2) continue;
+          auto m = proto::decode(r.frames[1]);
+          if (m && m->type == proto::Type::Stop) pending.erase(r.frames[0]);
+          else if (pending.count(r.frames[0]) || !workers_.count(r.frames[0])) send(r.frames[0], stop);
+        }
       }
       int status;
       pid_t pid;
-      while ((pid = waitpid(-1, &status, WNOHANG)) > 0) procs_.erase(pid);
+      while ((pid = waitpid(-1, &status, WNOHANG)) > 0) {
+        auto p = procs_.find(pid);
+        if (p == procs_.end()) continue;
+        for (auto it = pending.begin(); it != pending.end();)  // an exited local worker has left
+          it = workers_.at(*it).pid == pid && workers_.at(*it).local ? pending.erase(it) : std::next(it);
+        procs_.erase(p);
+      }
     }
     kill_local_workers();
-    router_->set(zmq::sockopt::linger, 500);  // let the stop messages to remote workers go out
+    router_->set(zmq::sockopt::linger, 200);
     router_.reset();
     for (const auto& r : zap_.drain_refusals()) line(r);
   }

@@ -125,8 +125,8 @@ int run_worker(const WorkerOptions& opt, const JobRunner& runner, std::string* e
   // Leaves at once, even with a job thread still running (it cannot be joined).
   auto leave = [&](int code) {
     log << std::flush;
-    if (run) {  // flush what is queued (e.g. the timeout error) for up to 200 ms, then go
-      sock->set(zmq::sockopt::linger, 200);
+    sock->set(zmq::sockopt::linger, 200);  // what is queued (stop reply, timeout error) may go out
+    if (run) {  // flush for up to 200 ms, then go
       sock.reset();
       mon.reset();
       ctx.close();
@@ -227,6 +227,7 @@ int run_worker(const WorkerOptions& opt, const JobRunner& runner, std::string* e
             break;
           case proto::Type::Stop:
             say("stop: " + (m->text.empty() ? std::string("campaign over") : m->text));
+            send(proto::make(proto::Type::Stop));  // tells the coordinator the stop arrived
             return leave(0);
           case proto::Type::Error:
             say(fmt::format("coordinator error ({}): {}", m->error_class, m->text));
@@ -274,7 +275,8 @@ int run_worker(const WorkerOptions& opt, const JobRunner& runner, std::string* e
     }
     if (opt.max_jobs > 0 && jobs_done >= opt.max_jobs && !run && unacked.empty()) {
       say(fmt::format("{} jobs done (--max-jobs); exiting", jobs_done));
-      return 0;
+      send(proto::make(proto::Type::Stop));
+      return leave(0);
     }
     if (!need_ready && since(last_beat) >= beat) {  // after `ready`, so the coordinator knows us first
       proto::Message hb = proto::make(proto::Type::Heartbeat);
