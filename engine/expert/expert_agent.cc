@@ -95,6 +95,7 @@ Status ExpertAgent::setup(const AgentContext& ctx) {
   last_time_ = -1.0;
   stops_served_.clear();
   stop_hold_.clear();
+  actor_motion_.clear();
   junction_wait_ = 0.0;
   gap_taken_ = -1.0;
   brisk_ = false;
@@ -123,9 +124,37 @@ Result<AgentOutput> ExpertAgent::step(const SensorFrame& frame, const Privileged
   if (!route_) return Status::error("expert: step before setup");
   const PrivilegedSnapshot& S = *priv;
   const EgoState& ego = S.ego;
-  const auto& actors = S.actors;
   const double dt = last_time_ < 0 ? kStepSeconds : std::max(S.time - last_time_, 1e-3);
   last_time_ = S.time;
+  // The actors as the expert predicts them: the snapshot's futures assume the current speed, so
+  // a vehicle that is speeding up (observed over the last steps) gets futures that keep speeding
+  // up toward its lane's limit.
+  std::vector<ActorState> predicted = S.actors;
+  {
+    std::map<std::string, std::pair<double, double>> seen;  // id -> (speed, smoothed accel)
+    for (ActorState& a : predicted) {
+      double acc = 0.0;
+      auto it = actor_motion_.find(a.id);
+      if (it != actor_motion_.end())
+        acc = (1.0 - kAccelSmoothing) * it->second.second + kAccelSmoothing * (a.speed - it->second.first) / dt;
+      acc = std::clamp(acc, -kAccelClamp, kAccelClamp);
+      seen[a.id] = {a.speed, acc};
+      if (a.kind != ActorKind::Vehicle || acc < kAccelMin || a.future.empty()) continue;
+      const double v_max = std::max(a.speed, S.speed_limit);
+      Vec2 prev = a.box.center;
+      for (size_t k = 0; k < a.future.size(); ++k) {
+        const double t = (k + 1) * kFutureDt;
+        const double t_acc = std::min(t, (v_max - a.speed) / acc);  // until it reaches v_max
+        const double extra = 0.5 * acc * t_acc * t_acc + acc * t_acc * (t - t_acc);
+        Vec2 d = a.future[k].center - prev;
+        prev = a.future[k].center;
+        if (d.norm() < 1e-6) d = heading_vec(a.box.yaw);
+        a.future[k].center += d.normalized() * extra;
+      }
+    }
+    actor_motion_ = std::move(seen);
+  }
+  const auto& actors = predicted;
   const double hl = ego.half_length, hw = ego.half_width;
   const double v = ego.speed;
   const double grip = std::clamp(S.weather.grip(), 0.3, 1.0);
@@ -135,7 +164,6 @@ Result<AgentOutput> ExpertAgent::step(const SensorFrame& frame, const Privileged
   // --- 1. Where we are on the route; the unshifted route around us. ---
   track(ego);
   dbg.route_index = index_;
-  const auto& cum = route_->cumulative();
   const size_t first = index_ > static_cast<size_t>(kPathBehind) ? index_ - static_cast<size_t>(kPathBehind) : 0;
   const size_t last = std::min(route_->size() - 1, index_ + static_cast<size_t>(kPathAhead));
   LocalPath base;
@@ -161,6 +189,7 @@ Result<AgentOutput> ExpertAgent::step(const SensorFrame& frame, const Privileged
     si.ego_route_s = ego_route_s;
     si.ego_lateral = base_proj.lateral;
     si.target_speed = target;
+    si.time = S.time;
     shift = shifter_.update(si);
   }
   dbg.shift_state = shift.state;
@@ -172,10 +201,12 @@ Result<AgentOutput> ExpertAgent::step(const SensorFrame& frame, const Privileged
 
   // Speed cap along the path.
   std::vector<double> cruise(path.size());
-  for (size_t i = 0; i < path.size(); ++i) {
-    double c = std::min(settings_.target_ratio * path.speed_limit(i), settings_.speed_cap);
-    if (path.in_junction(i)) c = std::min(c, kMaxSpeedInJunction);
-    cruise[i] = std::min(c, shift.speed_cap);
+  double next_junction = 1e9;  // path s of the next junction point at or after vertex i
+  for (size_t k = path.size(); k-- > 0;) {
+    if (path.in_junction(k)) next_junction = path.s(k);
+    double c = std::min(settings_.target_ratio * path.speed_limit(k), settings_.speed_cap);
+    if (next_junction - path.s(k) <= kJunctionSpeedLookahead) c = std::min(c, kMaxSpeedInJunction);
+    cruise[k] = std::min(c, shift.speed_cap);
   }
   SpeedCap cap;
   cap.build(path, cruise, kMaxLateralAccel * grip, kCurveApproachDecel);
@@ -199,22 +230,29 @@ Result<AgentOutput> ExpertAgent::step(const SensorFrame& frame, const Privileged
     if ((a.box.center - ego.position).norm() > kActorRange) continue;
     const FrenetBox f = path.frenet(a.box);
     if (f.s_max < s_ego || f.s_min > s_ego + kActorRange) continue;
-    const double w = hw + (is_vru(a) ? kCorridorMarginVru : kCorridorMarginVehicle);
     const double path_yaw = path.line().heading_at(f.s_center);
     const double v_par = a.velocity.dot(heading_vec(path_yaw));
     const double hd = std::abs(wrap_angle(a.box.yaw - path_yaw));
+    // A car standing across our path (waiting at its own stop line beside a junction turn) only
+    // blocks us if we would really touch it: a small margin.
+    const bool standing_across = a.kind == ActorKind::Vehicle && a.speed < kStaticSpeed && hd > kSameDirMaxHeading;
+    const double w = hw + (is_vru(a) ? kCorridorMarginVru : standing_across ? kCorridorMarginStanding : kCorridorMarginVehicle);
     const bool in_now = f.lat_min < w && f.lat_max > -w;
     const bool static_like = a.kind == ActorKind::Static;
     if (in_now && f.s_min > s_ego) {
       // Crossing or oncoming vehicles on the move are for the forecast and the junction check,
       // not the IDM (which would stop us behind a car that is about to clear our path).
-      if (a.kind == ActorKind::Vehicle && hd > kLeaderMaxHeadingDiff && a.speed > kCrossingMovingSpeed) continue;
+      if ((a.kind == ActorKind::Vehicle || a.kind == ActorKind::Bicycle) && hd > kLeaderMaxHeadingDiff &&
+          a.speed > kCrossingMovingSpeed)
+        continue;
       double v_lead = (a.speed > 0.05 && hd < kLeaderMaxHeadingDiff) ? std::max(0.0, v_par) : 0.0;
       if (static_like) add(ConstraintKind::Obstacle, a.id, f.s_min, 0.0, true, kObstacleS0, kObstacleT);
       else add(kind_of(a), a.id, f.s_min, v_lead, true, kLeaderS0, kLeaderT);
       continue;
     }
-    if (is_vru(a) && a.speed > 0.05) {
+    // Pedestrians whose forecast enters our corridor: stop before where they will be (they are
+    // slow and change their minds). Crossing cyclists are timed by the forecast instead.
+    if (a.kind == ActorKind::Pedestrian && a.speed > 0.05) {
       for (int k = 1; k <= kFutureSteps; ++k) {
         const FrenetBox fk = path.frenet(actor_box_at(a, k * kFutureDt));
         if (fk.lat_min < w && fk.lat_max > -w && fk.s_min > s_ego && fk.s_min < s_ego + kActorRange) {
@@ -307,11 +345,13 @@ Result<AgentOutput> ExpertAgent::step(const SensorFrame& frame, const Privileged
 
   // --- 5. Junction conflict check: do not enter while a forecast conflict exists. ---
   if (settings_.junction_check) {
-    size_t i_front = path.index_at(s_ego + hl);
+    // In the junction once our centre is; before that the check runs (a car that starts with its
+    // nose in a junction, pulling out of a parking spot, still looks before it goes).
+    size_t i_centre = path.index_at(s_ego);
     size_t i_entry = path.size();
-    bool inside = path.in_junction(path.index_at(s_ego)) || path.in_junction(i_front);
+    bool inside = path.in_junction(i_centre);
     if (!inside)
-      for (size_t i = i_front; i < path.size(); ++i)
+      for (size_t i = i_centre; i < path.size(); ++i)
         if (path.in_junction(i)) {
           i_entry = i;
           break;
@@ -335,11 +375,16 @@ Result<AgentOutput> ExpertAgent::step(const SensorFrame& frame, const Privileged
         const double hd = std::abs(wrap_angle(a.box.yaw - path_yaw));
         const bool in_corr = f.lat_min < hw + kCorridorMarginVehicle && f.lat_max > -(hw + kCorridorMarginVehicle);
         if (in_corr && hd < kSameDirMaxHeading && f.s_center < s_entry) continue;  // leader / follower on our lane
+        // Only background traffic keeps to lights and signs; scripted scenario actors (streams,
+        // red-light runners) do not.
         bool stops = false;
-        if (S.lanes) {
+        if (S.lanes && a.role == ActorRole::Background) {
           auto q = S.lanes->nearest_aligned(a.box.center, a.box.yaw, kSameDirMaxHeading);
           if (q.found() && !S.lanes->lane(q.lane).in_junction) {
             const std::string& lid = S.lanes->lane(q.lane).id;
+            const Lane& lane = S.lanes->lane(q.lane);
+            const double d_end = lane.shape.length() - q.proj.s - a.box.half_length;  // to its stop line
+            const bool can_stop = d_end > a.speed * a.speed / (2.0 * kRedLightStopDecel);
             for (const auto& light : S.lights) {
               if (light.color != SignalColor::Red && light.color != SignalColor::Yellow) continue;
               for (const auto& sl : light.stop_lines) {
@@ -348,6 +393,9 @@ Result<AgentOutput> ExpertAgent::step(const SensorFrame& frame, const Privileged
                 if (d_line > a.speed * a.speed / (2.0 * kRedLightStopDecel)) stops = true;
               }
             }
+            // Approaching its own stop sign: it will stop there first.
+            for (const auto& sg : S.stop_signs)
+              if (sg.lane_id == lid && can_stop && d_end > kStopSignAheadMin) stops = true;
           }
         }
         if (!stops) cand.push_back(k);
@@ -363,8 +411,12 @@ Result<AgentOutput> ExpertAgent::step(const SensorFrame& frame, const Privileged
                                          : impatient ? kJunctionMarginLongTight : kJunctionMarginLong);
       const double jhw = hw + (committed ? 0.0 : kJunctionMarginLat);
       const double tb = committed ? 0.0 : impatient ? kJunctionTimeBufferTight : kJunctionTimeBuffer;
-      std::vector<char> cand_cv(actors.size(), 0);
+      std::vector<char> cand_cv(actors.size(), 0), coop(actors.size(), 0);
       for (size_t k : cand) cand_cv[k] = leaves_its_lane(actors[k]);
+      // After a long wait, background traffic (which brakes for us, unlike scripted streams) is
+      // assumed to brake moderately once we are in its way: we take a gap it can stop for.
+      if (junction_wait_ > kJunctionCoopPatience)
+        for (size_t k : cand) coop[k] = actors[k].role == ActorRole::Background;
       // The ego going now: without the constraints of the actors under test.
       std::vector<SpeedConstraint> jcons;
       for (const auto& c : cons)
@@ -381,8 +433,9 @@ Result<AgentOutput> ExpertAgent::step(const SensorFrame& frame, const Privileged
           OrientedBox eb{pe.p, pe.yaw, jhl, jhw};
           for (size_t k : cand)
             for (double dt_b : {0.0, -0.5 * tb, 0.5 * tb, -tb, tb})
-              if (boxes_overlap(eb, actor_box_at(actors[k], std::max(0.0, t + dt_b))) ||
-                  (cand_cv[k] && boxes_overlap(eb, actor_box_cv(actors[k], std::max(0.0, t + dt_b))))) {
+              if (coop[k] ? boxes_overlap(eb, actor_box_braking(actors[k], std::max(0.0, t + dt_b), kCoopDecel))
+                          : (boxes_overlap(eb, actor_box_at(actors[k], std::max(0.0, t + dt_b))) ||
+                             (cand_cv[k] && boxes_overlap(eb, actor_box_cv(actors[k], std::max(0.0, t + dt_b)))))) {
                 *when = t;
                 return actors[k].id;
               }
@@ -405,7 +458,11 @@ Result<AgentOutput> ExpertAgent::step(const SensorFrame& frame, const Privileged
       }
       if (!conflict.empty()) {
         const double d = s_entry - (s_ego + hl) - kJunctionStopS0;
-        if (d > 0 && (v < 0.5 || v * v / (2.0 * d) <= kJunctionMaxStopDecel)) {
+        if (d <= 0 && v < kJunctionHoldSpeed) {  // nose already in: hold where we are
+          add(ConstraintKind::Junction, conflict, s_ego + hl + kJunctionHoldGap, 0.0, true, 0.0, 0.0);
+          dbg.junction_conflict = conflict;
+          dbg.junction_t = conflict_t;
+        } else if (d > 0 && (v < 0.5 || v * v / (2.0 * d) <= kJunctionMaxStopDecel)) {
           add(ConstraintKind::Junction, conflict, s_entry, 0.0, true, kJunctionStopS0, kObstacleT);
           dbg.junction_conflict = conflict;
           dbg.junction_t = conflict_t;
@@ -430,13 +487,48 @@ Result<AgentOutput> ExpertAgent::step(const SensorFrame& frame, const Privileged
     const double fm_scale = std::clamp(v / kForecastMarginFullSpeed, kForecastMarginMinScale, 1.0);
     const double fm_long = kForecastMarginLong * fm_scale, fm_lat = kForecastMarginLat * fm_scale;
     std::vector<char> ignored(actors.size(), 0);
+    // Committed to a pass through the oncoming lane: the oncoming cars brake for us (stopping
+    // there would leave us nose to nose with them); a car that could not stop still counts.
+    std::vector<double> braking(actors.size(), 0.0);
+    if (shift.state == "shift_oncoming")
+      for (size_t i = 0; i < actors.size(); ++i)
+        if (actors[i].kind == ActorKind::Vehicle &&
+            std::abs(wrap_angle(actors[i].box.yaw - ego.yaw)) > kPi - kSameDirMaxHeading)
+          braking[i] = kOncomingCoopDecel;
+    bool rear_escape_tried = false;
     for (int iter = 0; iter <= kForecastIterations; ++iter) {
       auto samples = rollout_ego(path, ego, prof, kForecastHorizon, kForecastDt, kEgoMaxSteer);
       auto hit = first_collision(samples, ego, actors, fm_long, fm_lat,
-                                 [&](size_t i) { return !ignored[i]; });
+                                 [&](size_t i) { return !ignored[i]; }, &braking);
       if (!hit) break;
       const ActorState& a = actors[hit->actor];
-      if (hit->rel.x() < -kForecastRearFactor * hl) {  // it runs into us from behind
+      // A follower running into our back is not ours to avoid (braking would make it worse).
+      const double rel_heading = std::abs(wrap_angle(a.box.yaw - ego.yaw));
+      const bool crossing = a.kind != ActorKind::Static && a.kind != ActorKind::Pedestrian &&
+                            rel_heading > kSameDirMaxHeading && rel_heading < kPi - kSameDirMaxHeading;
+      // (Beside us, a car we would move over into while merging is ours to avoid.)
+      const bool in_line = std::abs(hit->rel.y()) < kForecastInLineFactor * (hw + a.box.half_width);
+      // Anything about to hit our rear half (a follower, a car merging into us from behind):
+      // getting out of its way is better than braking: up to the speed limit, briskly, if that
+      // avoids it.
+      if (hit->rel.x() < 0.0 && a.kind != ActorKind::Static && !rear_escape_tried) {
+        rear_escape_tried = true;
+        std::vector<double> at_limit(path.size());
+        for (size_t k = 0; k < path.size(); ++k) at_limit[k] = std::min(path.speed_limit(k), settings_.speed_cap);
+        SpeedCap cap_limit;
+        cap_limit.build(path, at_limit, kBriskLateralAccel * grip, kCurveApproachDecel);
+        SpeedPlanInput esc = spi_brisk;
+        esc.cap = &cap_limit;
+        SpeedProfile fast = plan_speed(esc, cons);
+        auto fs = rollout_ego(path, ego, fast, kForecastHorizon, kForecastDt, kEgoMaxSteer);
+        if (!first_collision(fs, ego, actors, fm_long, fm_lat, [&](size_t i) { return !ignored[i]; }, &braking)) {
+          prof = fast;
+          dbg.brisk = true;
+          dbg.forecast_hit = a.id;
+          break;
+        }
+      }
+      if (hit->rel.x() < -kForecastRearFactor * hl && !crossing && in_line) {
         ignored[hit->actor] = 1;
         --iter;
         continue;
@@ -449,21 +541,26 @@ Result<AgentOutput> ExpertAgent::step(const SensorFrame& frame, const Privileged
         dbg.hard_brake = true;
         break;
       }
-      // Inside a junction, stopping may leave us in a crossing stream's way: clear it briskly if
-      // that avoids the contact.
-      if (ego_in_junction && iter == 0 && a.kind != ActorKind::Static && a.kind != ActorKind::Pedestrian) {
+      // Inside a junction, or when a crossing car would hit our rear half, stopping may leave us
+      // in its way: clear it briskly if that avoids the contact.
+      const bool escape = (ego_in_junction && a.kind != ActorKind::Static && a.kind != ActorKind::Pedestrian) ||
+                          (crossing && hit->rel.x() < 0.0);
+      if (escape && iter == 0) {
         SpeedProfile fast = plan_speed(spi_brisk, cons);
         auto fs = rollout_ego(path, ego, fast, kForecastHorizon, kForecastDt, kEgoMaxSteer);
         if (!first_collision(fs, ego, actors, fm_long, fm_lat,
-                             [&](size_t i) { return !ignored[i]; })) {
+                             [&](size_t i) { return !ignored[i]; }, &braking)) {
           prof = fast;
           brisk_ = true;
           dbg.brisk = true;
           break;
         }
       }
-      add(ConstraintKind::Forecast, a.id, std::max(hit->s_ego + hl, s_ego + hl + 0.01), 0.0, true, kForecastStopS0,
-          kObstacleT);
+      if (v < kForecastHoldSpeed)  // (nearly) standing: hold here rather than creep toward the contact
+        add(ConstraintKind::Forecast, a.id, s_ego + hl + kJunctionHoldGap, 0.0, true, 0.0, 0.0);
+      else
+        add(ConstraintKind::Forecast, a.id, std::max(hit->s_ego + hl, s_ego + hl + 0.01), 0.0, true, kForecastStopS0,
+            kObstacleT);
       prof = plan_speed(plan_in, cons);
     }
   }
@@ -483,7 +580,6 @@ Result<AgentOutput> ExpertAgent::step(const SensorFrame& frame, const Privileged
   out.plan = plan;
   debug_ = dbg;
   (void)frame;
-  (void)cum;
   return out;
 }
 

@@ -4,22 +4,32 @@
 //
 // Each step:
 //  1. Route following: the ego's place on the dense route; the path = the route around it,
-//     shifted sideways where the lane-shift planner decided to leave the lane (obstacles, the
-//     oncoming lane when the overtake span is clear, an emergency vehicle from behind).
-//  2. Target speed: 0.72 x the lane's speed limit, capped in junctions (64 km/h), in bends
-//     (lateral acceleration) and while overtaking (50 km/h).
+//     shifted sideways where the lane-shift planner (engine/expert/lane_shift.h) decided to leave
+//     the middle of the lane: a nudge inside the lane past an obstacle that sticks into it, the
+//     adjacent same-direction lane, the oncoming lane only when the overtake span is clear, a
+//     move to the right for oncoming cars cutting in, another lane for an emergency vehicle.
+//  2. Target speed: 0.72 x the lane's speed limit, capped within 30 m of a junction (64 km/h),
+//     in bends (lateral acceleration) and while overtaking (50 km/h).
 //  3. Obstacles for the IDM (PDM-Lite's parameters): leading vehicles, pedestrians and cyclists in
-//     the ego's corridor (cyclists and pedestrians also when their forecast boxes enter it), red
-//     lights (and yellow ones it can stop for), stop signs until served (standing < 0.05 m/s
-//     within 3 m of the sign for 0.5 s, then never again for that sign), junctions with a forecast
-//     conflict, a wait point well behind a blocked site. The IDM is integrated over 2.5 s: the
-//     speed plan.
-//  4. Collision forecast: a kinematic bicycle rolls the ego's box along the plan for 2 s at
-//     20 Hz against every actor's forecast box (ground-truth futures where present, else constant
-//     velocity); a hit adds a stop before the point of contact and the plan is redone; after
-//     kForecastIterations the plan brakes hard. Hits from behind are not the ego's to avoid.
-//  5. Plan: 20 route points at 1..20 m along the path; 10 speed points = the bicycle rollout of
-//     the speed plan at 0.25..2.5 s. Control = PlanController(plan, speed).
+//     the ego's corridor (pedestrians also where their forecast boxes will enter it), red lights
+//     (and yellow ones it can stop for), stop signs until served (standing < 0.05 m/s within 3 m
+//     of the sign for 0.5 s, then never again for that sign), the entry of a junction while a
+//     forecast conflict exists there, a wait point well behind a blocked site. Each obstacle's
+//     IDM desired speed is bounded so a comfortable deceleration stops at its minimum gap. The
+//     IDM is integrated over 2.5 s: the speed plan.
+//  4. Junction check (before entering): the ego going now, rolled out 6 s along its path, against
+//     every moving vehicle's forecast with space and time margins; a gap that only a brisk start
+//     makes is taken briskly; after waiting, tighter margins and background traffic that brakes
+//     for us. Vehicles about to stop at a red light or their own stop sign do not count.
+//  5. Collision forecast: a kinematic bicycle rolls the ego's box along the plan for 2 s at
+//     20 Hz against every actor's forecast box (ground-truth futures where present, re-anchored
+//     on the current box, sped up for vehicles seen accelerating, plus the heading course of a car
+//     leaving its lane; constant velocity without futures). A hit adds a stop before the point of
+//     contact and the plan is redone (or, in a junction or when a crossing car would hit our rear,
+//     a brisk plan that clears it); after kForecastIterations the plan brakes hard. A follower
+//     running into our back is not the ego's to avoid.
+//  6. Plan: 20 route points at 1..20 m along the path; 10 speed points = the bicycle rollout of
+//     the speed plan at 0.25..2.5 s. Control = PlanController(plan, speed), creeping off.
 //
 // Settings (agent.<key>=<value>; an unknown key fails setup):
 //   speed          cap on the cruise target, m/s (default none)
@@ -34,6 +44,7 @@
 
 #include "core/agent.h"
 #include "engine/controller.h"
+#include "engine/expert/expert_config.h"
 #include "engine/expert/lane_shift.h"
 #include "engine/expert/local_path.h"
 #include "engine/expert/speed_planner.h"
@@ -42,7 +53,7 @@ namespace cvla {
 
 struct ExpertSettings {
   double speed_cap = 1e9;
-  double target_ratio = 0.72;
+  double target_ratio = expert::kTargetSpeedRatio;
   bool lane_shift = true;
   bool forecast = true;
   bool junction_check = true;
@@ -89,6 +100,7 @@ class ExpertAgent : public Agent {
   double last_time_ = -1.0;
   std::set<std::string> stops_served_;
   std::map<std::string, double> stop_hold_;  // sign id -> seconds standing at it
+  std::map<std::string, std::pair<double, double>> actor_motion_;  // id -> (last speed, accel)
   double junction_wait_ = 0.0;               // s held before the current junction
   bool brisk_ = false;                       // taking a gap / clearing a junction briskly
   double gap_taken_ = -1.0;                  // time a gap at the junction was accepted, or -1

@@ -49,9 +49,15 @@ constexpr double kStandstillGapTolerance = 2.0;  // m
 // --- Corridor: which actors are in the ego's way --------------------------------------------
 constexpr double kCorridorMarginVehicle = 0.35;  // m added to the ego half width
 constexpr double kCorridorMarginVru = 0.7;       // m for pedestrians and bicycles
+constexpr double kCorridorMarginStanding = 0.15; // m for cars standing across our path
 constexpr double kActorRange = 90.0;             // m: farther actors are ignored
 constexpr double kLeaderMaxHeadingDiff = 1.0;    // rad: moving along the path (else speed 0)
 constexpr double kCrossingMovingSpeed = 1.0;     // m/s: crossing vehicles faster than this are not IDM leaders
+
+// --- Actor predictions: acceleration observed over the steps ---------------------------------
+constexpr double kAccelSmoothing = 0.3;  // exponential smoothing of the measured acceleration
+constexpr double kAccelClamp = 6.0;      // m/s^2
+constexpr double kAccelMin = 0.5;        // m/s^2: slower changes keep the constant-speed futures
 
 // --- Collision forecast (PDM-Lite: 20 Hz for 2.0 s, oriented boxes) -------------------------
 constexpr double kForecastHorizon = 2.0;   // s
@@ -62,7 +68,9 @@ constexpr double kForecastMarginFullSpeed = 5.0;  // m/s: full margins from this
 constexpr double kForecastMarginMinScale = 0.25;  // share of the margins at a standstill
 constexpr int kForecastIterations = 4;     // re-plans before braking hard
 constexpr double kForecastStopS0 = 1.0;    // m kept before the point of contact
+constexpr double kForecastHoldSpeed = 0.5; // m/s: slower, a forecast hit holds us where we are
 constexpr double kForecastRearFactor = 0.5;  // actor centre this many half lengths behind: ignored
+constexpr double kForecastInLineFactor = 0.7;  // ... when also this much in line with us (of both half widths)
 constexpr double kLaneChangeYaw = 0.05;        // rad between heading and futures: a lane change
 constexpr double kLaneChangeMinSpeed = 2.0;    // m/s
 constexpr double kFutureBiasTolerance = 0.3;  // m: futures this far off the current box are re-anchored
@@ -88,6 +96,8 @@ constexpr double kJunctionMarginLongTight = 0.7; // m
 // Brisk: taking a gap in a stream or clearing a junction with the car's own acceleration.
 constexpr double kBriskAccel = 3.2;              // m/s^2 (our car: 3.5 at full throttle)
 constexpr double kBriskLateralAccel = 4.5;       // m/s^2, times grip
+constexpr double kJunctionCoopPatience = 20.0;   // s waiting, then background traffic is expected to brake
+constexpr double kCoopDecel = 3.0;               // m/s^2 it brakes with for us
 constexpr double kJunctionCommitTime = 2.0;      // s after taking a gap: only real collisions stop us
 constexpr double kJunctionMarginLongCommitted = 0.3;  // m
 constexpr double kJunctionExitCheck = 30.0;      // m past the junction exit still checked (merges)
@@ -95,16 +105,22 @@ constexpr double kJunctionMarginLat = 0.3;       // m added to the ego half widt
 constexpr double kJunctionMovingSpeed = 0.5;     // m/s: slower actors are not in the check
 constexpr double kJunctionMaxStopDecel = 4.0;    // m/s^2: if stopping needs more, go on
 constexpr double kJunctionStopS0 = 1.0;          // m before the entry
+constexpr double kJunctionHoldSpeed = 2.0;       // m/s: slower with the nose in, we still hold
+constexpr double kJunctionHoldGap = 0.3;         // m ahead of the front bumper
 constexpr double kRedLightStopDecel = 6.0;       // m/s^2 an actor approaching red can stop with
+constexpr double kStopSignAheadMin = 1.0;        // m: an actor this far before its stop sign will stop
 
 // --- Lane shifts around obstacles (PDM-Lite: route shifts with smooth transitions) -----------
 constexpr double kShiftLookahead = 50.0;     // m: obstacles this far ahead are considered
+constexpr double kNoShiftAfterJunction = 15.0;  // m: no shifts around sites this close past a junction
 constexpr double kStaticSpeed = 0.1;         // m/s: a vehicle this slow may be an obstacle
 constexpr double kSlowObstacleRatio = 0.5;   // bicycles slower than this x our target are passed
 constexpr double kClusterGap = 15.0;         // m: obstacles closer than this are one site
 constexpr double kShiftRampRadius = 6.0;     // m: ramps are at least two arcs of this radius
                                              // (our car turns at 4.1 m): 10 m for a 3.5 m shift
 constexpr double kNudgeRampMin = 4.0;        // m: shortest ramp, however small the shift
+constexpr double kShiftRampRadiusStanding = 4.5;  // m: from a standstill
+constexpr double kStandingRampSpeed = 1.0;   // m/s
 constexpr double kShiftRampTime = 2.0;       // s of speed per ramp
 constexpr double kShiftRampMax = 25.0;       // m
 constexpr double kShiftClearFront = 1.0;     // m: ramp done this far before the obstacle
@@ -120,10 +136,16 @@ constexpr double kOncomingCommitDistance = 25.0; // m (PDM-Lite starts the overt
 constexpr double kOvertakeSpeed = 50.0 / 3.6;    // m/s, PDM-Lite overtaking speed
 constexpr double kOncomingSafetyGap = 15.0;      // m an oncoming car must still be away at the end
 constexpr double kOncomingTimeMargin = 1.5;      // s added to the overtake duration
+constexpr double kOvertakePatience = 20.0;       // s waiting, then the oncoming stream is expected to brake
+constexpr double kCoopReaction = 0.7;            // s before a car that brakes for us does
+// In the oncoming lane on a committed pass, an oncoming car that sees us brakes (SUMO's
+// car-following); stopping early in its lane would leave us nose to nose for good.
+constexpr double kOncomingCoopDecel = 3.0;       // m/s^2 (harder assumptions end in collisions)
 constexpr double kSameDirRearTtc = 4.0;          // s: a car behind in the target lane
 constexpr double kSameDirRearGap = 8.0;          // m
 constexpr double kSameDirFrontGap = 8.0;         // m beyond the site
 constexpr double kOvertakeAbortLateral = 0.5;    // m: abort only before leaving our lane
+constexpr double kOvertakeAbortMargin = 4.0;     // m more than the waiting gap to abort (braking room)
 // Nudges: passing an obstacle that sticks a little into our lane by moving over inside the lane.
 constexpr double kNudgeClearance = 0.45;    // m between the ego and the obstacle (> the corridor margin)
 constexpr double kNudgeClearanceVru = 1.0;  // m when passing cyclists

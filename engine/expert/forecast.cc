@@ -62,6 +62,15 @@ OrientedBox actor_box_cv(const ActorState& a, double t) {
   return b;
 }
 
+OrientedBox actor_box_braking(const ActorState& a, double t, double decel) {
+  OrientedBox b = a.box;
+  t = std::max(t, 0.0);
+  const double t_stop = a.speed / std::max(decel, 1e-3);
+  const double tt = std::min(t, t_stop);
+  b.center += heading_vec(a.box.yaw) * (a.speed * tt - 0.5 * decel * tt * tt);
+  return b;
+}
+
 std::vector<EgoSample> rollout_ego(const LocalPath& path, const EgoState& ego, const SpeedProfile& profile,
                                    double horizon, double dt, double max_steer) {
   std::vector<EgoSample> out;
@@ -95,7 +104,8 @@ std::vector<EgoSample> rollout_ego(const LocalPath& path, const EgoState& ego, c
 
 std::optional<CollisionHit> first_collision(const std::vector<EgoSample>& ego_path, const EgoState& ego,
                                             const std::vector<ActorState>& actors, double margin_long,
-                                            double margin_lat, const std::function<bool(size_t)>& consider) {
+                                            double margin_lat, const std::function<bool(size_t)>& consider,
+                                            const std::vector<double>* braking) {
   std::vector<size_t> idx;
   std::vector<char> cv(actors.size(), 0);
   const double reach = (ego_path.empty() ? 0.0 : (ego_path.back().pose.p - ego.position).norm()) + 40.0;
@@ -111,11 +121,12 @@ std::optional<CollisionHit> first_collision(const std::vector<EgoSample>& ego_pa
     const EgoSample& e = ego_path[k];
     OrientedBox eb{e.pose.p, e.pose.yaw, hl, hw};
     for (size_t i : idx) {
-      OrientedBox ab = actor_box_at(actors[i], e.t);
+      const double brake = braking && i < braking->size() ? (*braking)[i] : 0.0;
+      OrientedBox ab = brake > 0 ? actor_box_braking(actors[i], e.t, brake) : actor_box_at(actors[i], e.t);
       double r = std::hypot(ab.half_length, ab.half_width);
       if ((ab.center - eb.center).norm() > ego_r + r) continue;
       if (boxes_overlap(eb, ab)) return CollisionHit{i, e.t, e.s, e.pose.to_local(ab.center)};
-      if (cv[i]) {
+      if (cv[i] && brake <= 0) {
         OrientedBox cb = actor_box_cv(actors[i], e.t);
         if (boxes_overlap(eb, cb)) return CollisionHit{i, e.t, e.s, e.pose.to_local(cb.center)};
       }

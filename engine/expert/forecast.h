@@ -25,6 +25,9 @@ bool leaves_its_lane(const ActorState& a);
 // The actor's box t seconds ahead at constant speed along its heading.
 OrientedBox actor_box_cv(const ActorState& a, double t);
 
+// The actor's box t seconds ahead braking at `decel` along its heading from now on.
+OrientedBox actor_box_braking(const ActorState& a, double t, double decel);
+
 struct EgoSample {
   double t = 0.0;
   Pose2 pose;
@@ -45,10 +48,13 @@ struct CollisionHit {
 };
 
 // First overlap of the ego's (inflated) box with any actor accepted by `consider`, in time order.
+// `braking` (optional, per actor): a deceleration > 0 predicts that actor braking along its
+// heading (a car that brakes for us) instead of following its forecast.
 std::optional<CollisionHit> first_collision(const std::vector<EgoSample>& ego_path, const EgoState& ego,
                                             const std::vector<ActorState>& actors, double margin_long,
                                             double margin_lat,
-                                            const std::function<bool(size_t)>& consider);
+                                            const std::function<bool(size_t)>& consider,
+                                            const std::vector<double>* braking = nullptr);
 
 }  // namespace expert
 }  // namespace cvla

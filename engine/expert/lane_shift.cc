@@ -28,6 +28,12 @@ RoutePoint route_point_at(const DenseRoute& r, double s) {
   return {r[i - 1].p + (r[i].p - r[i - 1].p) * t, r[i - 1].forward};
 }
 
+bool route_in_junction(const DenseRoute& r, double s) {
+  const auto& cum = r.cumulative();
+  size_t i = std::lower_bound(cum.begin(), cum.end(), std::clamp(s, 0.0, cum.back())) - cum.begin();
+  return r[std::min(i, r.size() - 1)].in_junction;
+}
+
 // An actor relative to the unshifted route: route arc lengths and lateral offsets.
 struct RouteBox {
   FrenetBox f;
@@ -91,9 +97,11 @@ std::optional<LaneChoice> lane_along(const ShiftInput& in, double s0, double s1,
   return mid;
 }
 
-// Shortest comfortable ramp for a lateral move of `offset`: two arcs of kShiftRampRadius.
-double min_ramp(double offset) {
-  return std::max(kNudgeRampMin, kPi * std::sqrt(std::abs(offset) * kShiftRampRadius / 2.0));
+// Shortest comfortable ramp for a lateral move of `offset`: two arcs of kShiftRampRadius (of
+// kShiftRampRadiusStanding when starting from a standstill, where the car can steer harder).
+double min_ramp(double offset, double v = 1e9) {
+  const double r = v < kStandingRampSpeed ? kShiftRampRadiusStanding : kShiftRampRadius;
+  return std::max(kNudgeRampMin, kPi * std::sqrt(std::abs(offset) * r / 2.0));
 }
 
 double ramp_length(double v, double offset) {
@@ -126,6 +134,15 @@ bool is_passable_obstacle(const ActorState& a, double target_speed) {
 }
 
 ShiftDecision LaneShiftPlanner::update(const ShiftInput& in) {
+  ShiftDecision d = decide(in);
+  const double dt = last_time_ < 0 ? 0.0 : std::max(0.0, in.time - last_time_);
+  last_time_ = in.time;
+  if (d.state == "blocked" && in.ego->speed < kJunctionMovingSpeed) blocked_wait_ += dt;
+  else if (d.state != "blocked") blocked_wait_ = 0.0;
+  return d;
+}
+
+ShiftDecision LaneShiftPlanner::decide(const ShiftInput& in) {
   ShiftDecision d;
   if (!in.lanes || !in.base || in.base->size() < 2) {
     active_.reset();
@@ -192,6 +209,9 @@ ShiftDecision LaneShiftPlanner::update(const ShiftInput& in) {
 
   const double v_ov = std::min(in.target_speed, kOvertakeSpeed);
   // Oncoming lane at `offset` clear for the whole overtake up to route s `end`?
+  // After waiting a while, the oncoming stream (which brakes for us) only has to be able to stop
+  // before the point where we are back in our lane.
+  const bool coop = blocked_wait_ > kOvertakePatience;
   auto oncoming_clear = [&](double offset, double width, double end, const std::vector<size_t>& site) {
     const double T = travel_time(end - s_ego, ego.speed, v_ov, 0.8 * kPlanMaxAccel) + kOncomingTimeMargin;
     for (size_t i = 0; i < actors.size(); ++i) {
@@ -204,7 +224,11 @@ ShiftDecision LaneShiftPlanner::update(const ShiftInput& in) {
         if (rb.f.s_min < end + 5.0) return false;
         continue;
       }
-      if (rb.f.s_min - std::abs(rb.along) * T < end + kOncomingSafetyGap) return false;
+      const double vo = std::abs(rb.along);
+      const bool passes_in_time = rb.f.s_min - vo * T >= end + kOncomingSafetyGap;
+      const bool can_stop = coop && actors[i].kind == ActorKind::Vehicle &&
+                            rb.f.s_min - (vo * kCoopReaction + vo * vo / (2.0 * kCoopDecel)) >= end + kOncomingSafetyGap;
+      if (!passes_in_time && !can_stop) return false;
     }
     return true;
   };
@@ -212,15 +236,19 @@ ShiftDecision LaneShiftPlanner::update(const ShiftInput& in) {
   // Oncoming vehicles that cut into our lane ahead (InvadingTurn): the right offset that keeps
   // kNudgeClearance from all of them, or nullopt when none intrudes. Also nullopt (and
   // `*impossible` set) when that would push our centre out of our lane.
+  double intruder_far = s_ego;  // route s of the farthest intruder's far end
   auto intruder_offset = [&](bool* impossible) -> std::optional<double> {
     double need = 0.0;
+    intruder_far = s_ego;
     for (size_t i = 0; i < actors.size(); ++i) {
       if (!near[i] || actors[i].kind != ActorKind::Vehicle || actors[i].speed < kCrossingSpeedMin) continue;
       const RouteBox& rb = boxes[i];
       if (rb.along > -kCrossingSpeedMin) continue;  // not coming toward us
       if (rb.f.s_max < s_ego - hl || rb.f.s_min > s_ego + kIntruderLookahead) continue;
       if (rb.f.lat_center < 0) continue;  // on our right: not an oncoming-lane intruder
+      if (route_in_junction(*in.route, rb.f.s_center) || route_in_junction(*in.route, s_ego)) continue;  // turning traffic
       need = std::min(need, rb.f.lat_min - kNudgeClearance - hw);
+      intruder_far = std::max(intruder_far, rb.f.s_max);
     }
     if (need >= 0.0) return std::nullopt;
     if (-need > own_width / 2 - kNudgeCentreMargin) {
@@ -237,9 +265,7 @@ ShiftDecision LaneShiftPlanner::update(const ShiftInput& in) {
       bool impossible = false;
       auto o = intruder_offset(&impossible);
       if (o && *o < A.shift.offset && s_ego >= A.shift.start + A.shift.ramp_in) A.shift.offset = *o;  // lean further
-      if (o || impossible) {
-        A.shift.hold_end = std::max(A.shift.hold_end, s_ego + kIntruderHold);
-      }
+      if (o || impossible) A.shift.hold_end = std::max(A.shift.hold_end, intruder_far + kIntruderHold);
     } else if (A.ev) {
       const ActorState* ev = nullptr;
       for (size_t i = 0; i < actors.size(); ++i)
@@ -262,9 +288,14 @@ ShiftDecision LaneShiftPlanner::update(const ShiftInput& in) {
       // Abort an oncoming overtake that became unsafe only while we can still wait properly:
       // in our lane and at least the waiting gap behind the site.
       if (A.oncoming && std::abs(in.ego_lateral) < kOvertakeAbortLateral &&
-          A.site_start - (s_ego + hl) >= kOvertakeStopGap &&
+          A.site_start - (s_ego + hl) >= kOvertakeStopGap + kOvertakeAbortMargin &&
           !oncoming_clear(A.shift.offset, A.lane_width, A.shift.end(), {})) {
         active_.reset();
+      }
+      // A nudge that no longer clears the site (a door opened further): plan again.
+      if (active_ && A.nudge && band_blocked(A.shift.offset, s_ego, A.shift.hold_end, {})) {
+        active_.reset();
+        d.reason += "nudge_outgrown ";
       }
     }
     if (active_ && s_ego > active_->shift.end()) active_.reset();
@@ -290,7 +321,7 @@ ShiftDecision LaneShiftPlanner::update(const ShiftInput& in) {
       A.shift.offset = *o;
       A.shift.start = s_ego;
       A.shift.ramp_in = ramp_length(ego.speed, *o);
-      A.shift.hold_end = s_ego + kIntruderHold;
+      A.shift.hold_end = std::max(s_ego + A.shift.ramp_in, intruder_far) + kIntruderHold;
       A.shift.ramp_out = ramp_length(in.target_speed, *o);
       active_ = A;
       d.shifts.push_back(A.shift);
@@ -367,6 +398,13 @@ ShiftDecision LaneShiftPlanner::update(const ShiftInput& in) {
     double t_pass = (site.s_max - s_ego + 2 * hl + kShiftClearBack) / rel;
     site.s_max += v_site * t_pass;
   }
+  // A site in a junction or right after one (a car blocking the exit): no shift, no waiting
+  // gap; the IDM stops behind it and we wait for it to go.
+  for (double q = site.s_min - kNoShiftAfterJunction; q <= site.s_min; q += 1.0)
+    if (route_in_junction(*in.route, q)) {
+      d.state = "blocked_junction";
+      return d;
+    }
   d.wait_route_s = site.s_min;
   d.wait_id = site.first_id;
   d.state = "blocked";
@@ -427,7 +465,7 @@ ShiftDecision LaneShiftPlanner::update(const ShiftInput& in) {
     }
     const char* kinds[] = {"nudge", "same", "oncoming"};
     auto why = [&](const char* r) { d.reason += fmt::format("{}({:.1f}):{} ", kinds[c.kind], c.offset, r); };
-    if (L_in < min_ramp(c.offset)) {  // too close to swing out: wait (further back) first
+    if (L_in < min_ramp(c.offset, ego.speed)) {  // too close to swing out: wait (further back) first
       why("too_close");
       continue;
     }

@@ -26,6 +26,7 @@ struct ShiftInput {
   double ego_route_s = 0.0;        // route arc length of the ego centre
   double ego_lateral = 0.0;        // ego centre left of the route (m)
   double target_speed = 8.0;       // cruise target (m/s)
+  double time = 0.0;               // s, the snapshot's time
 };
 
 struct ShiftDecision {
@@ -44,9 +45,16 @@ class LaneShiftPlanner {
  public:
   ShiftDecision update(const ShiftInput& in);
   bool active() const { return active_.has_value(); }
-  void reset() { active_.reset(); }
+  void reset() {
+    active_.reset();
+    blocked_wait_ = 0.0;
+    last_time_ = -1.0;
+  }
 
  private:
+  ShiftDecision decide(const ShiftInput& in);
+  double blocked_wait_ = 0.0;  // s standing behind a blocked site
+  double last_time_ = -1.0;
   struct Active {
     LateralShift shift;
     bool oncoming = false;

@@ -605,3 +605,95 @@ TEST(ExpertSpeedCap, SlowsForBends) {
   EXPECT_NEAR(cap.at(5), 10.0, 1e-9);
   EXPECT_LT(cap.at(35), 10.0);
 }
+
+TEST(ExpertLaneShift, KeepsRightForAnOncomingCarCuttingIntoTheLane) {
+  Road r = straight_road("oncoming");
+  auto a = make_expert(r);
+  // An oncoming car whose right side reaches 0.9 m into our lane (InvadingTurn).
+  ActorState inv = actor("inv", ActorKind::Vehicle, {70, kLaneWidth / 2 - 0.9 + 0.93}, kPi, 10.0, 2.3, 0.93,
+                         ActorRole::Scenario);
+  PrivilegedSnapshot s = snap(r, ego_at(30, 8.0));
+  s.actors = {inv};
+  AgentOutput o = step(*a, s);
+  EXPECT_EQ(a->debug().shift_state, "keep_right");
+  EXPECT_LT(o.plan->route[19].y(), -0.3);
+  EXPECT_GT(o.plan->route[19].y(), -(kLaneWidth / 2 - expert::kNudgeCentreMargin) - 1e-6);  // still in our lane
+}
+
+TEST(ExpertLaneShift, MakesWayForAnEmergencyVehicleFromBehind) {
+  Road r = straight_road("same");
+  auto a = make_expert(r);
+  ActorState ev = actor("ev", ActorKind::Vehicle, {20, 0}, 0.0, 16.0, 2.8, 1.05, ActorRole::Emergency);
+  PrivilegedSnapshot s = snap(r, ego_at(45, 8.0));
+  s.actors = {ev};
+  AgentOutput o = step(*a, s);
+  EXPECT_EQ(a->debug().shift_state, "ev_yield");
+  EXPECT_NEAR(o.plan->route[19].y(), kLaneWidth, 0.3);
+}
+
+namespace {
+// A straight route through a junction area at x in [60, 72] (its points marked in_junction).
+Road junction_road() {
+  Road r = straight_road("none", 200);
+  std::vector<DensePoint> pts = r.route.points();
+  for (auto& p : pts)
+    if (p.p.x() >= 60 && p.p.x() <= 72) p.in_junction = true;
+  r.route = DenseRoute(pts);
+  return r;
+}
+}  // namespace
+
+TEST(ExpertJunction, HoldsBeforeTheJunctionWhileCrossingTrafficComes) {
+  Road r = junction_road();
+  // A car from the right that reaches the crossing (x = 66) when we would.
+  auto a = make_expert(r);
+  EgoState e = ego_at(40, 6.0);
+  ActorState car = actor("cross", ActorKind::Vehicle, {66, -40}, kPi / 2, 10.0, 2.3, 0.93);
+  PrivilegedSnapshot s = snap(r, e);
+  s.actors = {car};
+  AgentOutput o = step(*a, s);
+  EXPECT_EQ(a->debug().junction_conflict, "cross");
+  EXPECT_EQ(a->debug().limiting, "junction:cross");
+  for (const Vec2& w : o.plan->speed) EXPECT_LT(e.pose().to_world(w).x() + e.half_length, 60.0);
+  // Closed loop: it waits, lets the car through, then crosses without touching it.
+  bool overlap = false;
+  double car_y = -40;
+  for (int k = 0; k < 400; ++k) {
+    ActorState c = actor("cross", ActorKind::Vehicle, {66, car_y}, kPi / 2, 10.0, 2.3, 0.93);
+    s = snap(r, e, k * 0.05);
+    s.actors = {c};
+    o = step(*a, s);
+    advance(e, o.control, 0.05);
+    car_y += 10.0 * 0.05;
+    overlap |= boxes_overlap(e.box(), c.box);
+  }
+  EXPECT_FALSE(overlap);
+  EXPECT_GT(e.position.x(), 80.0);
+  // Without crossing traffic it drives straight in.
+  auto b = make_expert(r);
+  step(*b, snap(r, ego_at(40, 6.0)));
+  EXPECT_EQ(b->debug().junction_conflict, "");
+}
+
+TEST(ExpertForecast, StandingActorStaysWhereItIsWhateverItsFutures) {
+  // The simulator forecasts SUMO cars along their lane centre: a car parked off-centre would
+  // otherwise jump onto the centreline.
+  ActorState a = actor("p", ActorKind::Vehicle, {10, -1.3}, 0.0, 0.0, 2.3, 0.93);
+  for (auto& f : a.future) f.center.y() = 0.0;
+  EXPECT_NEAR(expert::actor_box_at(a, 1.0).center.y(), -1.3, 1e-9);
+  // A moving car whose futures are offset from its box is re-anchored on the box.
+  ActorState m = actor("m", ActorKind::Vehicle, {10, -1.3}, 0.0, 5.0, 2.3, 0.93);
+  for (auto& f : m.future) f.center.y() = 0.0;
+  EXPECT_NEAR(expert::actor_box_at(m, 1.0).center.y(), -1.3, 1e-9);
+  EXPECT_NEAR(expert::actor_box_at(m, 1.0).center.x(), 15.0, 1e-9);
+}
+
+TEST(ExpertForecast, LaneChangingCarIsAlsoPredictedAlongItsHeading) {
+  // Futures along its lane, but it is heading into ours.
+  ActorState a = actor("c", ActorKind::Vehicle, {10, 3.5}, -0.2, 10.0, 2.3, 0.93);
+  for (size_t k = 0; k < a.future.size(); ++k) a.future[k].center = Vec2(10 + 10.0 * 0.25 * (k + 1), 3.5);
+  EXPECT_TRUE(expert::leaves_its_lane(a));
+  EXPECT_LT(expert::actor_box_cv(a, 1.0).center.y(), 2.0);
+  ActorState b = actor("d", ActorKind::Vehicle, {10, 3.5}, 0.0, 10.0, 2.3, 0.93);
+  EXPECT_FALSE(expert::leaves_its_lane(b));
+}
