@@ -22,6 +22,7 @@ find_package(Threads REQUIRED)
 find_package(GTest REQUIRED)
 find_package(tomlplusplus REQUIRED)
 find_package(Torch REQUIRED)  # libtorch 1.13 (Debian libtorch-dev), CPU
+find_package(HDF5 REQUIRED COMPONENTS C)  # CriticDrive files (libhdf5-dev, serial)
 
 # Version string baked into records and reports.
 execute_process(COMMAND git describe --always --dirty --abbrev=12
@@ -59,12 +60,15 @@ cvla_module(cvla_sim sim cvla_core SUMO::libsumocpp box2d::box2d opencv_core ope
 cvla_module(cvla_scenarios scenarios cvla_sim cvla_core tomlplusplus::tomlplusplus)
 # engine/model (the libtorch model) is its own module, so only its few TUs pay libtorch's
 # compile cost (~20 s and 1.1 GB each).
-cvla_module(cvla_engine engine cvla_core EXCLUDE engine/model)
-cvla_module(cvla_model engine/model cvla_core "${TORCH_LIBRARIES}")
+# engine/dataset (HDF5 files) and engine/train (torch training loops) likewise.
+cvla_module(cvla_engine engine cvla_core EXCLUDE engine/model engine/dataset engine/train)
+cvla_module(cvla_model engine/model cvla_engine cvla_core "${TORCH_LIBRARIES}")
+cvla_module(cvla_dataset engine/dataset cvla_engine cvla_core hdf5::hdf5)
+cvla_module(cvla_train engine/train cvla_model cvla_engine cvla_core "${TORCH_LIBRARIES}")
 cvla_module(cvla_results results cvla_core SQLite::SQLite3)
 cvla_module(cvla_coordinator coordinator cvla_results cvla_core cppzmq Threads::Threads
   tomlplusplus::tomlplusplus)
-cvla_module(cvla_worker worker cvla_scenarios cvla_engine cvla_sim cvla_core cppzmq Threads::Threads)
+cvla_module(cvla_worker worker cvla_dataset cvla_scenarios cvla_engine cvla_sim cvla_core cppzmq Threads::Threads)
 cvla_module(cvla_web web cvla_results cvla_core)
 cvla_module(cvla_bench bench cvla_worker cvla_scenarios cvla_engine cvla_sim cvla_web cvla_results
   cvla_core)
@@ -73,7 +77,7 @@ add_executable(criticvla apps/main.cc)
 file(GLOB app_srcs CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/apps/cmd_*.cc)
 target_sources(criticvla PRIVATE ${app_srcs})
 target_link_libraries(criticvla PRIVATE cvla_bench cvla_coordinator cvla_worker cvla_web cvla_results
-  cvla_scenarios cvla_engine cvla_model cvla_sim cvla_core CLI11::CLI11)
+  cvla_scenarios cvla_train cvla_model cvla_dataset cvla_engine cvla_sim cvla_core CLI11::CLI11)
 
 enable_testing()
 include(GoogleTest)
@@ -95,7 +99,9 @@ cvla_tests(core cvla_core)
 cvla_tests(sim cvla_sim cvla_core)
 cvla_tests(scenarios cvla_worker cvla_scenarios cvla_engine cvla_sim cvla_core)
 cvla_tests(engine cvla_engine cvla_core)
-cvla_tests(model cvla_model cvla_core)
+cvla_tests(model cvla_model cvla_engine cvla_core)
+cvla_tests(dataset cvla_dataset cvla_worker cvla_scenarios cvla_engine cvla_sim cvla_core)
+cvla_tests(train cvla_train cvla_model cvla_engine cvla_core)
 cvla_tests(results cvla_results cvla_core)
 cvla_tests(coordinator cvla_coordinator cvla_worker cvla_results cvla_scenarios cvla_engine cvla_sim
   cvla_core)
