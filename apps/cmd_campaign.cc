@@ -10,6 +10,7 @@
 #include <filesystem>
 #include <iostream>
 #include <thread>
+#include <unistd.h>
 
 #include "apps/commands.h"
 #include "coordinator/coordinator.h"
@@ -85,6 +86,7 @@ void add_campaign_commands(CLI::App& app) {
     int workers = -1;
     std::vector<std::string> binds;
     bool resume = false, quiet = false;
+    std::string progress = "auto";
   };
   auto ro = std::make_shared<RunOpts>();
   run->add_option("spec", ro->spec, "Campaign spec (TOML)")->required();
@@ -96,7 +98,11 @@ void add_campaign_commands(CLI::App& app) {
   run->add_option("--curve-secret", ro->curve_secret, "CURVE: the coordinator's secret key file (criticvla keys)");
   run->add_option("--curve-allowed", ro->curve_allowed, "CURVE: folder of the allowed workers' *.pub keys");
   run->add_option("--worker-log", ro->worker_log, "Local workers' log (default: <db>.workers.log)");
-  run->add_flag("--quiet", ro->quiet, "No line per job; only problems and the summary");
+  run->add_flag("--quiet", ro->quiet, "No line per job; only problems and the summary (= --progress quiet)");
+  run->add_option("--progress", ro->progress,
+                  "bar: a live bar (done, failed, running, DS, SR, ETA); lines: a line per job; quiet; "
+                  "auto (default): bar on a terminal, lines otherwise")
+      ->check(CLI::IsMember({"auto", "bar", "lines", "quiet"}));
   run->callback([ro] {
     auto spec = load_campaign(ro->spec, catalog());
     if (!spec) return fail(kExitBadInput, spec.message());
@@ -109,7 +115,8 @@ void add_campaign_commands(CLI::App& app) {
     o.resume = ro->resume;
     o.curve_secret_file = ro->curve_secret;
     o.curve_allowed_dir = ro->curve_allowed;
-    o.quiet = ro->quiet;
+    o.quiet = ro->quiet || ro->progress == "quiet";
+    o.bar = !o.quiet && (ro->progress == "bar" || (ro->progress == "auto" && isatty(STDOUT_FILENO)));
     if (fs::path(o.db_path).has_parent_path()) {
       std::error_code ec;
       fs::create_directories(fs::path(o.db_path).parent_path(), ec);

@@ -22,6 +22,7 @@
 #include "coordinator/curve.h"
 #include "coordinator/zmq_skin.h"
 #include "core/version.h"
+#include "results/figures.h"
 #include "results/scoring.h"
 #include "results/store.h"
 
@@ -136,7 +137,13 @@ class Coordinator {
     sigaction(SIGTERM, &sa, &old_term);
     g_interrupted = 0;
     t0_ = Clock::now();
+    t0_set_ = true;
+    if (opt_.bar && remaining_ > 0) draw_bar();
     if (remaining_ > 0) loop();
+    if (bar_shown_) {
+      out_ << "\n";
+      bar_shown_ = false;
+    }
     sigaction(SIGINT, &old_int, nullptr);
     sigaction(SIGTERM, &old_term, nullptr);
     stop_workers();
@@ -161,7 +168,29 @@ class Coordinator {
     return oc_;
   }
 
-  void line(const std::string& s) { out_ << s << "\n" << std::flush; }
+  void line(const std::string& s) {
+    if (bar_shown_) out_ << "\r\033[K";
+    out_ << s << "\n";
+    bar_shown_ = false;
+    if (opt_.bar && !stopping_ && t0_set_) draw_bar();
+    out_ << std::flush;
+  }
+
+  // The live bar: [#####-----] done/planned, failed, running, running DS / SR, ETA.
+  void draw_bar() {
+    int running = 0;
+    for (const auto& [rid, w] : workers_) running += w.job >= 0;
+    int total = std::max(oc_.planned_jobs, 1), width = 24;
+    int fill = static_cast<int>(width * double(finished_) / total + 1e-9);
+    double el = seconds_since(t0_);
+    double eta = finished_ > 0 ? el / finished_ * (oc_.planned_jobs - finished_) : NAN;
+    out_ << "\r\033[K" << '[' << std::string(fill, '#') << std::string(width - fill, '-') << "] "
+         << fmt::format("{}/{} done · {} failed · {} running · DS {} · SR {} · eta {}", finished_, oc_.planned_jobs,
+                        failed_routes_, running, finished_ ? fmt::format("{:.2f}", ds_sum_ / finished_) : "-",
+                        finished_ ? fmt::format("{:.1f}%", 100.0 * successes_ / finished_) : "-", fmt_duration(eta))
+         << std::flush;
+    bar_shown_ = true;
+  }
 
   // --- one coordinator per database --------------------------------------------------------
   Status lock() {
@@ -585,6 +614,10 @@ class Coordinator {
       fatal(1, "store: " + stored.message());
       return;
     }
+    if (*stored && m.frames.is_object()) {  // the drill-down log; a route's first log is kept
+      if (Status st = store_->put_frames(FrameLog{j.run_id, j.job.route, m.frames}); !st)
+        line(fmt::format("job {}: keyframe log not stored: {}", j.job.id, st.message()));
+    }
     send(rid, ack);
     mark_done(idx);
     if (!*stored) {
@@ -675,12 +708,20 @@ class Coordinator {
 
   void progress(int idx, const nlohmann::json& record, const std::string& worker, int attempt) {
     ++finished_;
-    if (opt_.quiet) return;
     const JobState& j = jobs_[idx];
     double ds = 0;
     if (record.contains("scores") && record["scores"].is_object() && record["scores"].contains("score_composed") &&
         record["scores"]["score_composed"].is_number())
       ds = record["scores"]["score_composed"].get<double>();
+    ds_sum_ += ds;
+    std::string status = record.value("status", std::string("?"));
+    if (status.rfind("Failed", 0) == 0) ++failed_routes_;
+    if (auto f = route_figures(record); f && f->success) ++successes_;
+    if (opt_.quiet) return;
+    if (opt_.bar) {
+      draw_bar();
+      return;
+    }
     double el = seconds_since(t0_);
     double eta = finished_ > 0 ? el / finished_ * (oc_.planned_jobs - finished_) : NAN;
     line(fmt::format("[{}/{}] {} seed {} route {:3d}: {:<36} DS {:6.2f}  ({}{}, eta {})", finished_, oc_.planned_jobs,
@@ -794,6 +835,7 @@ class Coordinator {
       reap();
       if (Clock::now() >= next_beat) {
         beat();
+        if (opt_.bar) draw_bar();  // running count and ETA move between results too
         next_beat = Clock::now() + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(spec_.heartbeat_s));
       }
       for (const auto& r : zap_.drain_refusals()) line(r);
@@ -857,6 +899,9 @@ class Coordinator {
   std::map<std::string, int> index_;
   std::deque<int> queue_;
   int remaining_ = 0, finished_ = 0;
+  int failed_routes_ = 0, successes_ = 0;  // of the finished jobs, for the bar
+  double ds_sum_ = 0;
+  bool bar_shown_ = false, t0_set_ = false;
   std::map<std::string, WorkerState> workers_;
   std::map<std::string, int> warned_;
   std::map<pid_t, LocalProc> procs_;

@@ -59,6 +59,9 @@ struct CoordinatorOptions {
   std::string curve_secret_file;  // CURVE server secret key file; empty = no CURVE
   std::string curve_allowed_dir;  // folder of allowed worker *.pub keys
   bool quiet = false;             // no line per job; only start, problems and the summary
+  // A live one-line bar (redrawn with \r; for a terminal) instead of a line per job: done, failed,
+  // running, ETA and the running DS / SR. Other lines (workers joining, problems) print above it.
+  bool bar = false;
   std::ostream* out = nullptr;    // progress and summary (default std::cout)
 };
 

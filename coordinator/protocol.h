@@ -9,7 +9,8 @@
 //   job        coord  -> worker  {job: {id, kind, suite, route, seed, agent, settings{}, attempt,
 //                                 timeout_s}, heartbeat_s, dead_beats}
 //   heartbeat  both directions   {job_id: running job or "" (worker), heartbeat_s, dead_beats (coord)}
-//   result     worker -> coord   {job_id, record: the route record JSON (sim/route_record.h)}
+//   result     worker -> coord   {job_id, record: the route record JSON (sim/route_record.h),
+//                                 frames (optional): the route's keyframe log (worker/keyframes.h)}
 //   ack        coord  -> worker  {job_id}: the result is durably stored; the worker may forget it
 //   error      both directions   {job_id (may be ""), class, text, fatal}
 //                                class: protocol | bad_input | unknown_kind | crash | timeout | busy
@@ -97,6 +98,7 @@ struct Message {
   std::string job_id;
   // result
   nlohmann::json record;
+  nlohmann::json frames;  // null when the worker sent none
   // error / stop
   std::string error_class, text;
   bool fatal = false;
@@ -156,6 +158,7 @@ inline std::string encode(const Message& m) {
     case Type::Result:
       o["job_id"] = m.job_id;
       o["record"] = m.record;
+      if (!m.frames.is_null()) o["frames"] = m.frames;
       break;
     case Type::Ack:
       o["job_id"] = m.job_id;
@@ -312,6 +315,10 @@ inline Result<Message> decode(std::string_view body) {
       if (auto* rec = r.get("record", true)) {
         if (!rec->is_object()) r.fail("record", "an object");
         else m.record = *rec;
+      }
+      if (auto* fr = r.get("frames", false)) {
+        if (!fr->is_object()) r.fail("frames", "an object");
+        else m.frames = *fr;
       }
       break;
     }

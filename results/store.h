@@ -83,7 +83,7 @@ struct StoredResult {
 struct FrameLog {
   int64_t run_id = 0;
   int route_index = 0;
-  nlohmann::json frames;  // array of keyframe objects, kept compact by the writer
+  nlohmann::json frames;  // any JSON; campaigns store the worker/keyframes.h layout
 };
 
 // Open options beyond the mode (added; open(path, mode) uses the defaults).

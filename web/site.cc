@@ -12,6 +12,8 @@
 
 #include "results/abilities.h"
 #include "results/scoring.h"
+#include "web/ablation.h"
+#include "web/drilldown.h"
 
 namespace cvla::web {
 
@@ -46,7 +48,9 @@ const char* kCss =
     ".wrap{overflow-x:auto;max-width:100%}"
     "tr.ref td{background:#f3f3f3;font-style:italic}"
     ".inc{color:#b00;font-weight:bold}.bad{color:#b00;font-weight:bold}"
-    "svg{max-width:100%;height:auto}";
+    "svg{max-width:100%;height:auto}"
+    ".kfs{display:flex;flex-wrap:wrap;gap:8px}.kf{margin:0;width:240px}.kf figcaption{font-size:12px}"
+    ".critique{white-space:pre-wrap;font-size:11px;background:#f7f7f7;padding:4px;margin:2px 0}";
 
 H page(const std::string& title, const H& body) {
   return "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
@@ -239,6 +243,7 @@ H campaign_page(const CampaignData& d, const Paper& paper) {
     }
   }
   b += "</tbody></table></div>";
+  b += ablation_tables(d.runs, d.variants, paper.ok ? &paper.j : nullptr);
   // Chart.
   b += "<h2>Per-scenario success</h2><div class=\"wrap\">" + scenario_chart(d.variants) + "</div>";
   // Runs and routes.
@@ -282,7 +287,7 @@ H route_timeline(const nlohmann::json& events, double duration) {
 }
 
 H route_page(const RunInfo& run, const CampaignInfo& c, const StoredResult& r,
-             const RouteFigures& f) {
+             const RouteFigures& f, const nlohmann::json& frames) {
   H b = fmt::format("<p><a href=\"campaign-{}.html\">Campaign {}</a></p>", c.id, esc(c.name));
   b += fmt::format("<h1>Route {} — {}</h1><p>run {} · variant {} · seed {} · attempt {}</p>",
                    r.route_index, esc(f.route_id), run.id, esc(run.variant), run.seed, r.attempt);
@@ -318,7 +323,7 @@ H route_page(const RunInfo& run, const CampaignInfo& c, const StoredResult& r,
           if (m.is_string()) b += "<li>" + esc(k) + ": " + esc(m.get<std::string>()) + "</li>";
     b += "</ul>";
   }
-  return b;
+  return b + keyframe_section(frames);
 }
 
 double incbeta_cf(double a, double b, double x) {
@@ -507,8 +512,10 @@ Result<SiteStats> build_site(Store& store, const std::string& out_dir, const Sit
             route_page_name(r.id, res.route_index), res.route_index, esc(f->scenario_name),
             esc(f->status), num(f->score), num(f->route_completion), f->num_infractions);
         if (opt.route_pages) {
+          auto log = store.frames(r.id, res.route_index);
+          if (!log) return log.status();
           Status w = write_file(fs::path(out_dir) / route_page_name(r.id, res.route_index),
-                                page("Route " + f->route_id, route_page(r, c, res, *f)));
+                                page("Route " + f->route_id, route_page(r, c, res, *f, *log ? (*log)->frames : nlohmann::json())));
           if (!w) return w;
           ++stats.pages;
         }

@@ -6,7 +6,8 @@
 //   mean ± std over seeds, n and an "incomplete" marker; Table 3 shaped multi-ability table; a
 //   per-scenario success bar chart as inline SVG; reference rows from paper_results.json labelled
 //   "CARLA (paper)"), route-<run>-<route>.html (status, infraction timeline SVG from
-//   criticvla.events, key figures) and nightly.html (campaigns tagged "nightly").
+//   criticvla.events, key figures, speed profile and bird's-eye keyframes from the route's stored
+//   keyframe log, web/drilldown.h) and nightly.html (campaigns tagged "nightly").
 // - No scripts, no external resources: every page works from file:// without network. All text
 //   from the database or the paper file goes through html_escape().
 // - A missing or unreadable paper file only drops the reference rows (noted on the page).

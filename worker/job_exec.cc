@@ -8,6 +8,7 @@
 #include <cstdlib>
 #include <thread>
 
+#include "worker/keyframes.h"
 #include "worker/route_job.h"
 
 namespace cvla {
@@ -75,7 +76,10 @@ JobOutcome execute_job(const proto::Job& job, const std::string& cache_dir) {
   rj.settings = without_fault_hooks(job.settings);
   rj.attempt = job.attempt;
   rj.cache_dir = cache_dir;
-  auto rec = run_route_job(rj);
+  KeyframeLog keyframes;
+  auto rec = run_route_job(rj, [&](const World& w, const SensorFrame& f, const AgentOutput* out) {
+    keyframes.on_tick(w, f, out);
+  });
   o.wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   if (!rec) {
     o.error_class = "bad_input";
@@ -84,6 +88,7 @@ JobOutcome execute_job(const proto::Job& job, const std::string& cache_dir) {
   }
   o.ok = true;
   o.record = nlohmann::json::parse(to_json(*rec).dump());
+  o.frames = keyframes.to_json();
   return o;
 }
 

@@ -2,7 +2,7 @@
 //
 // Contract:
 // - kind "route": run_route_job() with the job's suite, route, seed, agent, settings and attempt;
-//   the outcome is the route record JSON (sim/route_record.h to_json). Bad input (unknown suite,
+//   the outcome is the route record JSON (sim/route_record.h to_json) and its keyframe log. Bad input (unknown suite,
 //   route, agent or sim.* setting) is error class "bad_input"; any other kind is "unknown_kind".
 // - One simulation at a time per process (libsumo); jobs run one after another.
 //
@@ -25,6 +25,7 @@ namespace cvla {
 struct JobOutcome {
   bool ok = false;
   nlohmann::json record;    // ok: the route record
+  nlohmann::json frames;    // ok: the keyframe log (worker/keyframes.h)
   std::string error_class;  // !ok: bad_input | unknown_kind | crash
   std::string text;         // !ok: one line
   double wall_s = 0;

@@ -253,6 +253,7 @@ int run_worker(const WorkerOptions& opt, const JobRunner& runner, std::string* e
         proto::Message res = proto::make(proto::Type::Result);
         res.job_id = job.id;
         res.record = o.record;
+        res.frames = o.frames;
         std::string body = proto::encode(res);
         unacked[job.id] = Unacked{body, Clock::now()};
         send_body(body);

@@ -9,6 +9,7 @@
 
 #include "coordinator/protocol.h"
 #include "coordinator/zmq_skin.h"
+#include "results/store.h"
 #include "tests/coordinator/proc_util.h"
 
 namespace cvla {
@@ -77,6 +78,20 @@ TEST(Campaign, QuickCampaignOnTwoWorkersStoresEveryJobOnceAndPrintsTheSummary) {
   expect_exactly_once(s, 5);
   EXPECT_TRUE(s.finished);
   for (const auto& [k, recs] : s.results) EXPECT_EQ(recs[0]["criticvla"]["agent"], "cruise");
+  {  // every stored route has its keyframe log for the report's drill-down
+    auto st = Store::open(db, Store::Mode::ReadOnly);
+    ASSERT_TRUE(st) << st.message();
+    auto c = (*st)->find_campaign("smoke_quick");
+    ASSERT_TRUE(c && c->has_value());
+    auto runs = (*st)->runs((*c)->id);
+    ASSERT_TRUE(runs && runs->size() == 1u);
+    for (int route : {0, 2, 4, 8, 10}) {
+      auto f = (*st)->frames((*runs)[0].id, route);
+      ASSERT_TRUE(f && f->has_value()) << route;
+      EXPECT_EQ((*f)->frames["version"], 1) << route;
+      EXPECT_FALSE((*f)->frames["keyframes"].empty()) << route;
+    }
+  }
 
   // The same campaign again without --resume is refused; with --resume there is nothing to do.
   Proc again(run_args(kSrc + "/campaigns/smoke_quick.toml", db, {"--workers", "1"}), dir + "/again.txt");
@@ -208,6 +223,23 @@ TEST(Campaign, SecondCoordinatorOnTheSameDatabaseIsRefused) {
   Proc third(run_args(kSrc + "/campaigns/smoke_quick.toml", db, {"--workers", "1", "--resume"}), dir + "/third.txt");
   EXPECT_EQ(third.wait(300), 0) << third.output();
   expect_exactly_once(read_campaign(db, "smoke_quick"), 5);
+}
+
+TEST(Campaign, ProgressBarRedrawsOneLineWithCountsAndRunningScores) {
+  std::string dir = temp_dir("bar");
+  std::string db = dir + "/bar.db";
+  Proc c(run_args(kSrc + "/campaigns/smoke_quick.toml", db, {"--workers", "1", "--progress", "bar"}), dir + "/out.txt");
+  ASSERT_EQ(c.wait(300), 0) << c.output();
+  std::string out = c.output();
+  EXPECT_NE(out.find("\r\033[K[------------------------] 0/5 done · 0 failed"), std::string::npos) << out;
+  EXPECT_NE(out.find("\r\033[K[########################] 5/5 done · 0 failed · "), std::string::npos) << out;
+  EXPECT_NE(out.find(" · SR "), std::string::npos) << out;
+  EXPECT_EQ(out.find("[1/5]"), std::string::npos) << "no line per job in bar mode";
+  EXPECT_NE(out.find("worker local-0 joined"), std::string::npos) << "event lines still print";
+  expect_exactly_once(read_campaign(db, "smoke_quick"), 5);
+  Proc bad(run_args(kSrc + "/campaigns/smoke_quick.toml", dir + "/b.db", {"--progress", "fancy"}), dir + "/bad.txt");
+  EXPECT_EQ(bad.wait(60), 2) << bad.output();
+  EXPECT_NE(bad.output().find("--progress"), std::string::npos) << bad.output();
 }
 
 TEST(Campaign, DuplicateResultFromAWorkerIsStoredOnce) {
