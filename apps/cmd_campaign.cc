@@ -9,6 +9,7 @@
 
 #include <filesystem>
 #include <iostream>
+#include <sstream>
 #include <thread>
 #include <unistd.h>
 
@@ -73,6 +74,31 @@ std::string self_exe() {
   return ec ? std::string("criticvla") : p.string();
 }
 
+// One campaign of the orchestration benchmark in a fresh temporary store, quiet; its outcome.
+CampaignOutcome bench_campaign(const std::string& toml, int workers, const std::string& dir, const std::string& tag) {
+  CampaignOutcome bad;
+  bad.exit_code = 2;
+  auto spec = parse_campaign(toml, "<bench " + tag + ">", catalog());
+  if (!spec) {
+    bad.message = spec.message();
+    return bad;
+  }
+  CoordinatorOptions o;
+  o.db_path = dir + "/" + tag + ".db";
+  o.local_workers = workers;
+  o.worker_exe = self_exe();
+  o.quiet = true;
+  o.sync_full = false;
+  std::ostringstream sink;
+  o.out = &sink;
+  CampaignHooks hooks;
+  hooks.failed_record = failed_record;
+  hooks.check_record = check_record;
+  auto oc = run_campaign(*spec, o, hooks);
+  if (oc.exit_code != 0 && oc.message.empty()) oc.message = sink.str();
+  return oc;
+}
+
 }  // namespace
 
 void add_campaign_commands(CLI::App& app) {
@@ -86,7 +112,7 @@ void add_campaign_commands(CLI::App& app) {
     int workers = -1;
     std::vector<std::string> binds;
     bool resume = false, quiet = false;
-    std::string progress = "auto";
+    std::string progress = "auto", sync = "full";
   };
   auto ro = std::make_shared<RunOpts>();
   run->add_option("spec", ro->spec, "Campaign spec (TOML)")->required();
@@ -103,6 +129,10 @@ void add_campaign_commands(CLI::App& app) {
                   "bar: a live bar (done, failed, running, DS, SR, ETA); lines: a line per job; quiet; "
                   "auto (default): bar on a terminal, lines otherwise")
       ->check(CLI::IsMember({"auto", "bar", "lines", "quiet"}));
+  run->add_option("--sync", ro->sync,
+                  "full (default): a stored result survives power loss (fsync per result); normal: it survives "
+                  "any process crash")
+      ->check(CLI::IsMember({"full", "normal"}));
   run->callback([ro] {
     auto spec = load_campaign(ro->spec, catalog());
     if (!spec) return fail(kExitBadInput, spec.message());
@@ -116,6 +146,7 @@ void add_campaign_commands(CLI::App& app) {
     o.curve_secret_file = ro->curve_secret;
     o.curve_allowed_dir = ro->curve_allowed;
     o.quiet = ro->quiet || ro->progress == "quiet";
+    o.sync_full = ro->sync == "full";
     o.bar = !o.quiet && (ro->progress == "bar" || (ro->progress == "auto" && isatty(STDOUT_FILENO)));
     if (fs::path(o.db_path).has_parent_path()) {
       std::error_code ec;
@@ -189,6 +220,71 @@ void add_campaign_commands(CLI::App& app) {
   };
   add_launch("slurm", "Print a Slurm job-array script that starts workers for this campaign", true);
   add_launch("k8s", "Print a Kubernetes Deployment manifest that starts workers for this campaign", false);
+
+  // --- bench orchestration ---
+  {  // add_bench_commands ran first (main.cc)
+    auto* bench = app.get_subcommand("bench");
+    struct BenchOpts {
+      int jobs = 20000, workers = 2, real_routes = 26;
+      bool json = false;
+    };
+    auto bo = std::make_shared<BenchOpts>();
+    auto* b = bench->add_subcommand(
+        "orchestration", "Jobs/s dispatched with no-op jobs, and the speed-up of a real route campaign on N workers over 1");
+    b->add_option("--jobs", bo->jobs, "No-op jobs to dispatch")->check(CLI::Range(100, 1000000));
+    b->add_option("--workers", bo->workers, "Local workers for both measurements")->check(CLI::Range(2, 64));
+    b->add_option("--real-routes", bo->real_routes, "Smoke routes in the real campaign (0: skip it)")
+        ->check(CLI::Range(0, 26));
+    b->add_flag("--json", bo->json, "One JSON object");
+    b->callback([bo] {
+      std::string dir = (fs::temp_directory_path() / fmt::format("criticvla-bench-orch-{}", getpid())).string();
+      fs::create_directories(dir);
+      struct Cleanup {
+        std::string d;
+        ~Cleanup() {
+          std::error_code ec;
+          fs::remove_all(d, ec);
+        }
+      } cleanup{dir};
+      // No-op jobs: 26 smoke routes x as many seeds as needed.
+      int seeds = (bo->jobs + 25) / 26;
+      auto noop = bench_campaign(fmt::format("name = \"bench_noop\"\nsuite = \"smoke\"\nseeds = {}\nagent = \"cruise\"\n"
+                                             "kind = \"noop\"\n", seeds),
+                                 bo->workers, dir, "noop");
+      if (noop.exit_code != 0) return fail(kExitFailed, "bench orchestration: no-op campaign: " + noop.message);
+      double noop_rate = noop.stored / std::max(noop.loop_s, 1e-9);
+      nlohmann::ordered_json j;
+      j["noop"] = {{"jobs", noop.stored}, {"workers", bo->workers}, {"seconds", noop.loop_s}, {"jobs_per_s", noop_rate},
+                   {"target_jobs_per_s", 5000}};
+      if (bo->real_routes > 0) {
+        std::string routes;
+        for (int i = 0; i < bo->real_routes; ++i) routes += (i ? ", " : "") + std::to_string(i);
+        std::string toml = "name = \"bench_real\"\nsuite = \"smoke\"\nroutes = [" + routes +
+                           "]\nseeds = [0]\nagent = \"cruise\"\n";
+        auto one = bench_campaign(toml, 1, dir, "real1");
+        if (one.exit_code != 0) return fail(kExitFailed, "bench orchestration: real campaign on 1 worker: " + one.message);
+        auto many = bench_campaign(toml, bo->workers, dir, "realN");
+        if (many.exit_code != 0) return fail(kExitFailed, "bench orchestration: real campaign: " + many.message);
+        j["real"] = {{"jobs", one.stored},
+                     {"seconds_1_worker", one.loop_s},
+                     {"seconds_n_workers", many.loop_s},
+                     {"workers", bo->workers},
+                     {"speedup", one.loop_s / std::max(many.loop_s, 1e-9)},
+                     {"target_speedup", 1.8}};
+      }
+      if (bo->json) {
+        std::cout << j.dump() << "\n";
+        return;
+      }
+      std::cout << fmt::format("no-op jobs: {} jobs on {} workers in {:.2f} s = {:.0f} jobs/s (target >= 5000)\n",
+                               noop.stored, bo->workers, noop.loop_s, noop_rate);
+      if (j.contains("real"))
+        std::cout << fmt::format("real campaign ({} smoke routes, cruise): 1 worker {:.2f} s, {} workers {:.2f} s, "
+                                 "speed-up {:.2f}x (target >= 1.8x)\n",
+                                 j["real"]["jobs"].get<int>(), j["real"]["seconds_1_worker"].get<double>(), bo->workers,
+                                 j["real"]["seconds_n_workers"].get<double>(), j["real"]["speedup"].get<double>());
+    });
+  }
 }
 
 }  // namespace cvla::app

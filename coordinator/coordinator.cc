@@ -117,7 +117,9 @@ class Coordinator {
 
   CampaignOutcome run() {
     if (Status st = lock(); !st) return finish(1, st.message());
-    auto store = Store::open(opt_.db_path, Store::Mode::ReadWrite);
+    StoreOptions so;
+    so.sync_full = opt_.sync_full;
+    auto store = Store::open(opt_.db_path, Store::Mode::ReadWrite, so);
     if (!store) return finish(1, fmt::format("--db {}: {}", opt_.db_path, store.message()));
     store_ = std::move(*store);
     // Sockets (options, keys, binds) before the plan, so a bad start leaves the store untouched.
@@ -140,6 +142,7 @@ class Coordinator {
     t0_set_ = true;
     if (opt_.bar && remaining_ > 0) draw_bar();
     if (remaining_ > 0) loop();
+    oc_.loop_s = seconds_since(t0_);
     if (bar_shown_) {
       out_ << "\n";
       bar_shown_ = false;
@@ -282,7 +285,7 @@ class Coordinator {
         js.run_id = run_ids_[i];
         js.variant = v.name;
         js.job.id = proto::job_id(run_ids_[i], route);
-        js.job.kind = "route";
+        js.job.kind = spec_.kind;
         js.job.suite = spec_.suite;
         js.job.route = route;
         js.job.seed = runs[i].seed;
@@ -508,8 +511,8 @@ class Coordinator {
   void handle(const std::string& rid, const proto::Message& m) {
     switch (m.type) {
       case proto::Type::Ready: {
-        if (std::find(m.kinds.begin(), m.kinds.end(), "route") == m.kinds.end()) {
-          protocol_problem(rid, "this campaign needs workers of kind 'route'", true);
+        if (std::find(m.kinds.begin(), m.kinds.end(), spec_.kind) == m.kinds.end()) {
+          protocol_problem(rid, "this campaign needs workers of kind '" + spec_.kind + "'", true);
           return;
         }
         WorkerState& w = touch(rid);

@@ -59,6 +59,9 @@ struct CoordinatorOptions {
   std::string curve_secret_file;  // CURVE server secret key file; empty = no CURVE
   std::string curve_allowed_dir;  // folder of allowed worker *.pub keys
   bool quiet = false;             // no line per job; only start, problems and the summary
+  // synchronous=FULL: an acknowledged result survives power loss too (fsync per result); false:
+  // NORMAL, it survives any process crash (results/store.h StoreOptions).
+  bool sync_full = true;
   // A live one-line bar (redrawn with \r; for a terminal) instead of a line per job: done, failed,
   // running, ETA and the running DS / SR. Other lines (workers joining, problems) print above it.
   bool bar = false;
@@ -70,6 +73,7 @@ struct CampaignOutcome {
   int64_t campaign_id = 0;
   int planned_jobs = 0, already_done = 0, stored = 0, failed_jobs = 0, duplicates = 0;
   int worker_deaths = 0, retries = 0;
+  double loop_s = 0;    // seconds from starting the workers to the last stored job
   std::string message;  // one line when exit_code != 0
 };
 

@@ -136,7 +136,8 @@ class Parser {
     s.file = file_;
     s.text = text;
     only_keys(root, "", {"name", "description", "tags", "suite", "routes", "seeds", "agent", "checkpoint", "settings",
-                         "sweep", "variant", "retries", "job_timeout_s", "heartbeat_s", "dead_after_beats"});
+                         "sweep", "variant", "retries", "job_timeout_s", "heartbeat_s", "dead_after_beats",
+                         "kind"});
     auto need = [&](const char* key) -> const toml::node& {
       auto* n = root.get(key);
       if (!n) fail_top(key, "missing (required)");
@@ -204,6 +205,10 @@ class Parser {
       auto* t = n->as_table();
       if (!t) fail(n->source(), "settings", "expected a table of agent.* / sim.* keys");
       settings(*t, "settings", "", &s.settings);
+    }
+    if (auto* n = root.get("kind")) {
+      s.kind = str(*n, "kind");
+      if (s.kind != "route" && s.kind != "noop") fail(n->source(), "kind", "expected \"route\" or \"noop\", got '" + s.kind + "'");
     }
     if (auto* n = root.get("retries")) s.retries = static_cast<int>(integer(*n, "retries", 1, 100));
     if (auto* n = root.get("job_timeout_s")) s.job_timeout_s = number(*n, "job_timeout_s", 1, 7 * 86400);

@@ -13,6 +13,9 @@
 //   job_timeout_s = 900            # wall-clock limit of one job
 //   heartbeat_s = 1.0              # heartbeat period, both directions
 //   dead_after_beats = 5           # a worker silent this many beats is dead
+//   kind = "route"                 # job kind: "route" (evaluate the route, default) or "noop" (the
+//                                  #   worker answers at once with an empty record of the job's route:
+//                                  #   orchestration benchmarks and tests)
 //   [settings]                     # every variant: agent.* / sim.* keys (`--set` keys); nested
 //   agent.speed = 8                #   tables flatten with dots, so [settings.agent] speed = 8 is
 //                                  #   the same key
@@ -71,6 +74,7 @@ struct CampaignSpec {
   double job_timeout_s = 900;
   double heartbeat_s = 1.0;
   int dead_after_beats = 5;
+  std::string kind = "route";  // job kind sent to workers: route | noop
 };
 
 struct PlannedRun {

@@ -66,11 +66,13 @@ inline Received try_recv(zmq::socket_t& s) {
   return out;
 }
 
-// Waits until one of the sockets is readable or the timeout passes; returns which are readable.
-// An interrupted wait (EINTR: a signal) returns all false.
-inline std::vector<bool> wait_readable(const std::vector<zmq::socket_t*>& socks, int timeout_ms) {
+// Waits until one of the sockets (or the plain file descriptor `fd`, when >= 0: it comes last in
+// the answer) is readable or the timeout passes; returns which are readable. An interrupted wait
+// (EINTR: a signal) returns all false.
+inline std::vector<bool> wait_readable(const std::vector<zmq::socket_t*>& socks, int timeout_ms, int fd = -1) {
   std::vector<zmq::pollitem_t> items;
   for (auto* s : socks) items.push_back({s->handle(), 0, ZMQ_POLLIN, 0});
+  if (fd >= 0) items.push_back({nullptr, fd, ZMQ_POLLIN, 0});
   std::vector<bool> out(socks.size(), false);
   try {
     zmq::poll(items.data(), items.size(), std::chrono::milliseconds(timeout_ms));

@@ -49,9 +49,9 @@ std::map<std::string, std::string> without_fault_hooks(const std::map<std::strin
 JobOutcome execute_job(const proto::Job& job, const std::string& cache_dir) {
   auto t0 = std::chrono::steady_clock::now();
   JobOutcome o;
-  if (job.kind != "route") {
+  if (job.kind != "route" && job.kind != "noop") {
     o.error_class = "unknown_kind";
-    o.text = fmt::format("unknown job kind '{}' (this worker runs: route)", job.kind);
+    o.text = fmt::format("unknown job kind '{}' (this worker runs: route, noop)", job.kind);
     return o;
   }
   FaultHooks h = fault_hooks(job);
@@ -67,6 +67,20 @@ JobOutcome execute_job(const proto::Job& job, const std::string& cache_dir) {
     std::fprintf(stderr, "worker: fault hook sim.hang_worker: hanging on job %s\n", job.id.c_str());
     std::fflush(stderr);
     for (;;) std::this_thread::sleep_for(std::chrono::hours(1));
+  }
+  if (job.kind == "noop") {  // the job's identity in an empty record: no simulation at all
+    RouteRecord r;
+    r.suite = job.suite;
+    r.route_index = job.route;
+    r.seed = job.seed;
+    r.agent = job.agent;
+    r.attempt = job.attempt;
+    r.end = RouteEnd::Completed;
+    r.route_completion = 100;
+    o.ok = true;
+    o.record = nlohmann::json::parse(to_json(r).dump());
+    o.wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    return o;
   }
   RouteJob rj;
   rj.suite = job.suite;

@@ -2,7 +2,9 @@
 //
 // Contract:
 // - kind "route": run_route_job() with the job's suite, route, seed, agent, settings and attempt;
-//   the outcome is the route record JSON (sim/route_record.h to_json) and its keyframe log. Bad input (unknown suite,
+//   the outcome is the route record JSON (sim/route_record.h to_json) and its keyframe log.
+// - kind "noop": no simulation; a record with the job's suite, route, seed, agent and attempt and
+//   route completion 100, status Perfect (orchestration benchmarks and tests). Fault hooks apply. Bad input (unknown suite,
 //   route, agent or sim.* setting) is error class "bad_input"; any other kind is "unknown_kind".
 // - One simulation at a time per process (libsumo); jobs run one after another.
 //

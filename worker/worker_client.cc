@@ -1,6 +1,7 @@
 #include "worker/worker_client.h"
 
 #include <fmt/format.h>
+#include <sys/eventfd.h>
 #include <unistd.h>
 #include <zmq.h>
 
@@ -119,6 +120,15 @@ int run_worker(const WorkerOptions& opt, const JobRunner& runner, std::string* e
   };
   std::map<std::string, Unacked> unacked;  // job id -> encoded result, last sent
   int jobs_done = 0;
+  // The job thread signals its end here, so a finished job is reported at once, not at the next
+  // poll timeout (which mattered for short jobs: up to 20 ms each).
+  int wake = eventfd(0, EFD_NONBLOCK | EFD_CLOEXEC);
+  struct WakeCloser {
+    int fd;
+    ~WakeCloser() {
+      if (fd >= 0) close(fd);
+    }
+  } wake_closer{wake};
 
   auto send = [&](const proto::Message& m) { return zmqx::send_frames(*sock, {proto::encode(m)}).code == zmqx::Io::Ok; };
   auto send_body = [&](const std::string& body) { return zmqx::send_frames(*sock, {body}).code == zmqx::Io::Ok; };
@@ -141,7 +151,7 @@ int run_worker(const WorkerOptions& opt, const JobRunner& runner, std::string* e
       r.worker = name;
       r.host = host;
       r.pid = getpid();
-      r.kinds = {"route"};
+      r.kinds = {"route", "noop"};
       r.job_id = run ? run->job.id : "";
       last_ready = Clock::now();
       if (send(r)) {
@@ -152,7 +162,12 @@ int run_worker(const WorkerOptions& opt, const JobRunner& runner, std::string* e
         }
       }
     }
-    auto readable = zmqx::wait_readable({sock.get(), mon.get()}, 20);
+    auto readable = zmqx::wait_readable({sock.get(), mon.get()}, 20, wake);
+    if (readable.size() > 2 && readable[2]) {
+      uint64_t n;
+      if (read(wake, &n, sizeof n) < 0) {
+      }  // drained; the finished job is picked up below
+    }
     if (readable[1]) {
       auto ev = zmqx::try_recv(*mon);
       if (ev.code == zmqx::Io::Ok && !ev.frames.empty() && ev.frames[0].size() >= 6) {
@@ -216,9 +231,17 @@ int run_worker(const WorkerOptions& opt, const JobRunner& runner, std::string* e
             auto done = run->done;
             auto out = run->outcome;
             proto::Job job = m->job;
-            run->thread = std::thread([done, out, job, &runner] {
+            if (job.kind == "noop") {  // no simulation: answer inline, no thread
               *out = runner(job);
               done->store(true);
+              break;
+            }
+            run->thread = std::thread([done, out, job, &runner, wake] {
+              *out = runner(job);
+              done->store(true);
+              uint64_t one = 1;
+              if (wake >= 0 && write(wake, &one, sizeof one) < 0) {
+              }  // the poll timeout picks the job up anyway
             });
             break;
           }
@@ -244,7 +267,7 @@ int run_worker(const WorkerOptions& opt, const JobRunner& runner, std::string* e
       }
     }
     if (run && run->done->load()) {
-      run->thread.join();
+      if (run->thread.joinable()) run->thread.join();
       JobOutcome o = *run->outcome;
       const proto::Job job = run->job;
       run.reset();

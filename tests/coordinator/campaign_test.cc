@@ -242,6 +242,20 @@ TEST(Campaign, ProgressBarRedrawsOneLineWithCountsAndRunningScores) {
   EXPECT_NE(bad.output().find("--progress"), std::string::npos) << bad.output();
 }
 
+TEST(Campaign, NoopJobsGoThroughTheSameMachinery) {
+  std::string dir = temp_dir("noop");
+  std::string spec = dir + "/noop.toml", db = dir + "/noop.db";
+  write_text(spec, "name = \"noop\"\nsuite = \"smoke\"\nseeds = 20\nagent = \"cruise\"\nkind = \"noop\"\n");
+  Proc c(run_args(spec, db, {"--workers", "2", "--sync", "normal"}), dir + "/out.txt");
+  ASSERT_EQ(c.wait(300), 0) << c.output();
+  auto s = read_campaign(db, "noop");
+  expect_exactly_once(s, 26 * 20);
+  for (const auto& [k, recs] : s.results) EXPECT_EQ(recs[0]["status"], "Perfect") << k;
+  Proc bad(run_args(spec, dir + "/b.db", {"--sync", "sometimes"}), dir + "/bad.txt");
+  EXPECT_EQ(bad.wait(60), 2) << bad.output();
+  EXPECT_NE(bad.output().find("--sync"), std::string::npos) << bad.output();
+}
+
 TEST(Campaign, DuplicateResultFromAWorkerIsStoredOnce) {
   std::string dir = temp_dir("dup");
   std::string spec = dir + "/dup.toml", db = dir + "/dup.db";

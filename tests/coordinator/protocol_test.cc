@@ -197,6 +197,18 @@ TEST(JobExec, UnknownKindsAreErrorsAndFaultHooksAreStripped) {
   EXPECT_EQ(o.error_class, "unknown_kind");
   EXPECT_NE(o.text.find("annotate"), std::string::npos);
 
+  j.kind = "noop";  // the job's identity in an empty, valid record; no simulation
+  j.suite = "smoke";
+  j.route = 3;
+  j.seed = 7;
+  j.agent = "cruise";
+  auto n = cvla::execute_job(j);
+  ASSERT_TRUE(n.ok) << n.text;
+  EXPECT_EQ(n.record["index"], 3);
+  EXPECT_EQ(n.record["status"], "Perfect");
+  EXPECT_EQ(n.record["criticvla"]["suite"], "smoke");
+  EXPECT_EQ(n.record["criticvla"]["seed"], 7);
+
   j.kind = "route";
   j.route = 4;
   j.attempt = 2;

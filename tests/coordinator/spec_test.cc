@@ -131,6 +131,7 @@ TEST(Spec, BadSpecsGiveOneLineNamingFileAndKey) {
       {b + "[settings]\nspeed = 8\n", "settings.speed: a setting key must start with agent. or sim."},
       {b + "[settings]\nagent.speed = [1]\n", "settings.agent.speed: expected a string, number or boolean"},
       {b + "retries = 0\n", "t.toml:5: retries: 0 is outside [1, 100]"},
+      {b + "kind = \"annotate\"\n", "t.toml:5: kind: expected \"route\" or \"noop\", got 'annotate'"},
       {b + "retries = \"3\"\n", "retries: expected an integer"},
       {b + "job_timeout_s = -1\n", "job_timeout_s: -1 is outside"},
       {b + "routes = [0, 99]\n", "routes: 99 is outside [0, 25]"},
