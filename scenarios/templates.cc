@@ -204,6 +204,10 @@ Result<MidblockRoad> MidblockRoad::make(const MidblockRoadParams& p_in) {
       bool is_route = (route_lane[i] < 0 && idx == fa) || (route_lane[i] >= 0 && idx == fa + route_lane[i]);
       if (is_route) to = fb + route_lane[i + 1];
       n.connections.push_back({a.id, b.id, idx, to});
+      // A route lane change (not the parking exit) keeps the lane's straight link for traffic:
+      // background cars keep their lanes, as on Bench2Drive's roads; the route takes the diagonal.
+      if (is_route && route_lane[i] >= 0 && to != idx && idx < fb + b.driving_lanes)
+        n.connections.push_back({a.id, b.id, idx, idx});
     }
   }
   if (p.lanes_back > 0) {
@@ -222,6 +226,9 @@ Result<MidblockRoad> MidblockRoad::make(const MidblockRoadParams& p_in) {
     n.edges.push_back(b);
   }
   r.route_edges_ = r.fwd_edges_;
+  for (size_t i = 0; i < route_lane.size(); ++i)
+    if (route_lane[i] >= 0)
+      r.route_lanes_.push_back(fmt::format("{}_{}", r.fwd_edges_[i], n.first_driving_lane(r.fwd_edges_[i]) + route_lane[i]));
   r.start_s_ = p.before;
   // The last edge's route lane runs to U; the route ends `after` metres before it, measured
   // along that lane.
@@ -240,6 +247,7 @@ Result<MidblockRoad> MidblockRoad::make(const MidblockRoadParams& p_in) {
 void MidblockRoad::apply(WorldSetup& s) const {
   s.network = net_;
   s.route_edges = route_edges_;
+  s.route_lanes = route_lanes_;
   s.ego_lane = p_.start_in_parking ? 0 : p_.ego_lane;
   s.start_s = start_s_;
   s.end_margin = end_margin_;

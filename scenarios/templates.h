@@ -135,7 +135,7 @@ class MidblockRoad {
   double s_of_u(double u) const;
   MidblockRoadParams p_;
   NetworkSpec net_;
-  std::vector<std::string> route_edges_, fwd_edges_;
+  std::vector<std::string> route_edges_, fwd_edges_, route_lanes_;
   Polyline ref_;
   double u0_ = 0, arc_ = 0, kappa_ = 0;  // arc start (reference metres), arc length, curvature
   double y_ego0_ = 0;                    // route lane at the start, left of the reference

@@ -166,10 +166,14 @@ Status World::build_route(const WorldSetup& s) {
   for (const auto& e : edges)
     if (!s.network.edge(e)) return Status::error(fmt::format("route: unknown edge '{}'", e));
   auto lane_id = [](const std::string& e, int i) { return e + "_" + std::to_string(i); };
-  auto link_to = [](const std::string& lane, const std::string& edge) -> std::optional<libsumo::TraCIConnection> {
-    for (const auto& c : libsumo::Lane::getLinks(lane))
-      if (edge_of_lane(c.approachedLane) == edge) return c;
-    return std::nullopt;
+  auto link_to = [&s](const std::string& lane, const std::string& edge) -> std::optional<libsumo::TraCIConnection> {
+    std::optional<libsumo::TraCIConnection> first;
+    for (const auto& c : libsumo::Lane::getLinks(lane)) {
+      if (edge_of_lane(c.approachedLane) != edge) continue;
+      if (std::find(s.route_lanes.begin(), s.route_lanes.end(), c.approachedLane) != s.route_lanes.end()) return c;
+      if (!first) first = c;
+    }
+    return first;
   };
   struct Piece {
     std::vector<Vec2> pts;

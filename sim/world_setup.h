@@ -64,6 +64,9 @@ struct PropSpec {
 struct WorldSetup {
   NetworkSpec network;
   std::vector<std::string> route_edges;  // the ego's route
+  // SUMO lane ids the route drives on where a lane links to the next edge more than once (a lane
+  // change the route makes across a node, with the straight link kept for traffic); may be empty.
+  std::vector<std::string> route_lanes;
   int ego_lane = 0;          // driving lane on the first edge, 0 = rightmost driving lane
   double start_s = 5.0;      // metres along that lane
   double end_margin = 5.0;   // route ends this far before the last edge's end

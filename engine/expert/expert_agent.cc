@@ -71,11 +71,11 @@ ExpertAgent::ExpertAgent() {
 Status ExpertAgent::setup(const AgentContext& ctx) {
   if (!ctx.route || ctx.route->size() < 2) return Status::error("expert: needs a route");
   route_ = ctx.route;
-  static const char* known[] = {"speed", "target_ratio", "lane_shift", "forecast", "junction_check"};
+  static const char* known[] = {"speed", "target_ratio", "lane_shift", "forecast", "junction_check", "trace"};
   for (const auto& [k, v] : ctx.settings)
     if (std::find_if(std::begin(known), std::end(known), [&](const char* n) { return k == n; }) == std::end(known))
       return Status::error(fmt::format("expert: unknown setting agent.{} (known: speed, target_ratio, lane_shift, "
-                                       "forecast, junction_check)", k));
+                                       "forecast, junction_check, trace)", k));
   ExpertSettings s;
   auto speed = parse_number(ctx.settings, "speed", 1e9, 0.0, 1e9);
   if (!speed) return speed.status();
@@ -84,8 +84,9 @@ Status ExpertAgent::setup(const AgentContext& ctx) {
   if (!ratio) return ratio.status();
   s.target_ratio = *ratio;
   for (auto [key, out] : {std::pair<const char*, bool*>{"lane_shift", &s.lane_shift},
-                          {"forecast", &s.forecast}, {"junction_check", &s.junction_check}}) {
-    auto r = parse_switch(ctx.settings, key, true);
+                          {"forecast", &s.forecast}, {"junction_check", &s.junction_check},
+                          {"trace", &s.trace}}) {
+    auto r = parse_switch(ctx.settings, key, std::string(key) != "trace");
     if (!r) return r.status();
     *out = *r;
   }
@@ -579,6 +580,22 @@ Result<AgentOutput> ExpertAgent::step(const SensorFrame& frame, const Privileged
   out.control = controller_.step(plan, v);
   out.plan = plan;
   debug_ = dbg;
+  if (settings_.trace) {
+    std::string near;
+    for (const ActorState& a : S.actors)
+      if ((a.box.center - ego.position).norm() < 25.0)
+        near += fmt::format(" [{} ({:.1f},{:.1f}) y{:.2f} v{:.1f}]", a.id, a.box.center.x(), a.box.center.y(), a.box.yaw,
+                            a.speed);
+    fmt::print(stderr, "{}\n", near);
+    fmt::print(stderr,
+               "t={:.2f} i={} s={:.1f} p=({:.1f},{:.1f}) v={:.2f} tgt={:.1f} lim={} shift={}{} fc={}@{:.2f}({:.1f},{:.1f}){}{} "
+               "jc={}@{:.1f} jw={:.1f} thr={:.2f} brk={:.2f} st={:.2f}\n",
+               S.time, dbg.route_index, dbg.route_s, ego.position.x(), ego.position.y(), v, dbg.target_speed,
+               dbg.limiting, dbg.shift_state, dbg.shift_reason.empty() ? "" : "(" + dbg.shift_reason + ")",
+               dbg.forecast_hit, dbg.forecast_t, dbg.forecast_rel.x(), dbg.forecast_rel.y(),
+               dbg.hard_brake ? " HARD" : "", dbg.brisk ? " brisk" : "", dbg.junction_conflict, dbg.junction_t,
+               dbg.junction_wait, out.control.throttle, out.control.brake, out.control.steer);
+  }
   (void)frame;
   return out;
 }

@@ -37,6 +37,7 @@
 //   lane_shift     on|off (default on)
 //   forecast       on|off: the collision forecast (default on)
 //   junction_check on|off (default on)
+//   trace          on|off: one line of ExpertDebug per step on stderr (default off)
 #pragma once
 #include <map>
 #include <set>
@@ -57,6 +58,7 @@ struct ExpertSettings {
   bool lane_shift = true;
   bool forecast = true;
   bool junction_check = true;
+  bool trace = false;
 };
 
 // What the expert decided on its last step (tests, logs, the report).

@@ -470,6 +470,24 @@ TEST(MidblockFamilies, SequentialLaneChangeRouteMovesTwoLanesLeft) {
   EXPECT_GE(lanes_with_traffic.size(), 3u);
 }
 
+// The route changes lanes across a node; the lanes themselves run straight on, so background
+// cars keep their lanes and the expert finds its gaps in them.
+TEST(MidblockFamilies, SequentialLaneChangeTrafficKeepsItsLanes) {
+  // (Before, the route lane's only link at a node was the diagonal one: the background car in
+  // the ego lane waited there for a gap in the next lane for good, and the expert behind it.)
+  for (int i : b2d220_indices_of("SequentialLaneChange")) {
+    RouteJob job;
+    job.suite = "b2d220";
+    job.route = i;
+    job.agent = "expert";
+    job.settings = {{"sim.camera", "off"}};
+    job.cache_dir = cache();
+    auto r = run_route_job(job);
+    ASSERT_TRUE(r.is_ok()) << r.message();
+    EXPECT_TRUE(r->success()) << i << " " << r->status() << " " << r->score();
+  }
+}
+
 // ---- cruise fails the scenarios that pose a hazard ---------------------------------------------
 
 class CruiseFails : public ::testing::TestWithParam<std::string> {};
