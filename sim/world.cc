@@ -521,6 +521,15 @@ void World::sync_bodies() {
     }
     b2Body* b = it->second;
     Vec2 cur(b->GetPosition().x, b->GetPosition().y);
+    // Box2D moves a body at most b2_maxTranslation (2 m) a step: a pose that jumped farther (a car
+    // moved or re-inserted by a scenario, a SUMO teleport) would be followed at 40 m/s over
+    // many steps, sweeping through whatever lies between. It is placed at the new pose instead.
+    if ((a.box.center - cur).norm() > 0.9 * b2_maxTranslation) {
+      b->SetTransform(to_b2(a.box.center), static_cast<float>(a.box.yaw));
+      b->SetLinearVelocity(to_b2(a.velocity));
+      b->SetAngularVelocity(0.0f);
+      continue;
+    }
     b->SetLinearVelocity(to_b2((a.box.center - cur) / kTickSeconds));
     b->SetAngularVelocity(static_cast<float>(wrap_angle(a.box.yaw - b->GetAngle()) / kTickSeconds));
   }

@@ -163,6 +163,45 @@ TEST(World, SumoTrafficQueuesBehindTheStandingEgo) {
   EXPECT_TRUE(w.contacts().empty());
 }
 
+// A SUMO car whose position jumps (moved by a scenario, re-inserted, teleported) appears at its
+// new pose; its body must not sweep through everything between the two poses in one tick.
+// (HighwayExit routes 130/140: a flow car moved 224 m back hit the ego on the way and launched
+// it to 40 m/s.)
+TEST(World, ActorThatJumpsDoesNotSweepThroughTheEgo) {
+  WorldSetup s = road_setup(300);
+  s.start_s = 150;
+  TrafficSpec t;
+  t.id = "bg_jumper";
+  t.edges = {"fwd"};
+  t.depart = 0.0;
+  t.depart_pos = "220";
+  s.traffic.push_back(t);
+  World w;
+  ASSERT_TRUE(w.load(s, 0, test_cache()).is_ok());
+  auto find = [&]() -> const ActorState* {
+    for (const auto& a : w.actors())
+      if (a.id == "bg_jumper") return &a;
+    return nullptr;
+  };
+  for (int i = 0; i < 20; ++i) ASSERT_TRUE(w.step({0, 0, 1}).is_ok());
+  ASSERT_NE(find(), nullptr);
+  const double x_before = find()->box.center.x();
+  EXPECT_GT(x_before, w.ego().position.x() + 20);
+  const std::string lane = libsumo::Vehicle::getLaneID("bg_jumper");
+  libsumo::Vehicle::moveTo("bg_jumper", lane, 40.0);  // far behind the ego, same lane
+  bool touched = false;
+  double max_speed = 0;
+  for (int i = 0; i < 160; ++i) {  // (Box2D moves a body at most 2 m a step: a sweep takes seconds)
+    ASSERT_TRUE(w.step({0, 0, 1}).is_ok());
+    touched = touched || !w.contacts().empty();
+    max_speed = std::max(max_speed, w.ego().speed);
+  }
+  ASSERT_NE(find(), nullptr);
+  EXPECT_LT(find()->box.center.x(), w.ego().position.x() - 20);  // it did jump
+  EXPECT_FALSE(touched);
+  EXPECT_LT(max_speed, 0.5);
+}
+
 TEST(World, SnapshotCarriesFutureBoxesOfScriptedActors) {
   WorldSetup s = road_setup();
   ScriptedActorSpec a;
