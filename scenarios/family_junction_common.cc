@@ -374,7 +374,8 @@ struct ScriptedScenario::Impl {
   // Cut-in.
   enum class CState { None, Waiting, Approach, Cutting, Done } cstate = CState::None;
   LanePath cpath;
-  double c_target_s = 0, c_ego_target_s = 0, c_t0 = 0, c_s = 0;
+  double c_target_s = 0, c_ego_target_s = 0, c_t0 = 0, c_s = 0, c_v = 0;
+  bool c_in_lane = false;
   Polyline c_side, c_lane;
   // Walkers.
   std::set<std::string> walkers_started, walkers_done;
@@ -739,6 +740,14 @@ struct ScriptedScenario::Impl {
     c_lane = lane_shape(c.ego_lane);
     libsumo::Vehicle::add(c.id, route_id(c.edges), types.get("passenger"), "now", std::to_string(c.start_lane),
                           fmt::format("{:.2f}", c.start_pos), "0");
+    // Bench2Drive times the car's centre to be target_pos metres past the junction exit when the
+    // ego's centre reaches the end of its junction: measured abreast of the ego's exit point (the
+    // side lane's own start can lie elsewhere), SUMO positions being front bumpers.
+    {
+      const double abreast = c_side.project(ego_line.at(exit_s)).s;
+      const double front = abreast + c.target_pos + 0.5 * libsumo::Vehicle::getLength(c.id);
+      if (cpath.s_of(c.side_lane, front) >= 0) c_target_s = cpath.s_of(c.side_lane, front);
+    }
     libsumo::Vehicle::setSpeedMode(c.id, 0);
     libsumo::Vehicle::setLaneChangeMode(c.id, 0);
     libsumo::Vehicle::setSpeed(c.id, 0.0);
@@ -761,6 +770,9 @@ struct ScriptedScenario::Impl {
         cstate = CState::Cutting;
         c_t0 = w.time();
         c_s = libsumo::Vehicle::getLanePosition(c.id);
+        // Bench2Drive's CutIn drives at speed_factor x the ego's speed when it starts (a fixed
+        // target, not one that follows the ego down when the ego brakes for it).
+        c_v = c.speed_factor * e.speed;
         log->cutin_started = true;
       } else {
         // Arrive at the target when the ego reaches the end of its junction.
@@ -772,7 +784,7 @@ struct ScriptedScenario::Impl {
     }
     if (cstate == CState::Cutting) {
       double t = w.time() - c_t0;
-      double v = c.speed_factor * e.speed;
+      double v = c_v;
       c_s += v * kTickSeconds;
       // Lateral blend from its lane to the ego's: 0.3 s delay, a smoothstep over 2 s.
       auto frac = [&](double tt) {
@@ -783,16 +795,22 @@ struct ScriptedScenario::Impl {
       double f = frac(t);
       Vec2 p = at(t, c_s), q = at(t + 0.2, c_s + std::max(v, 0.5) * 0.2);
       double yaw = std::atan2(q.y() - p.y(), q.x() - p.x());
-      libsumo::Vehicle::setSpeed(c.id, v);
-      libsumo::Vehicle::moveToXY(c.id, "", -1, p.x(), p.y(), yaw_to_sumo_angle(yaw), 2);
-      double lat = c_lane.project(p).distance;
-      log->cutin_min_lateral = std::min(log->cutin_min_lateral, lat);
-      if (f >= 1.0) log->cutin_in_ego_lane = true;
+      // Done: removed without a last moveToXY (libsumo crashes on a vehicle removed while a
+      // remote move for it is pending).
       if (t >= c.delay + c.change + c.settle || c_s >= c_lane.length() - 1.0) {
         libsumo::Vehicle::remove(c.id);
         cstate = CState::Done;
         log->cutin_done = true;
+        return;
       }
+      libsumo::Vehicle::setSpeed(c.id, v);
+      // In the ego lane: SUMO drives it on along the lane (remote moves there crashed libsumo).
+      if (c_in_lane) return;
+      libsumo::Vehicle::moveToXY(c.id, "", -1, p.x(), p.y(), yaw_to_sumo_angle(yaw), 2);
+      if (f >= 1.0) c_in_lane = true;
+      double lat = c_lane.project(p).distance;
+      log->cutin_min_lateral = std::min(log->cutin_min_lateral, lat);
+      if (f >= 1.0) log->cutin_in_ego_lane = true;
     }
   }
 

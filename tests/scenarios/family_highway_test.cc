@@ -236,7 +236,9 @@ TEST(HighwayG, HighwayCutInCarMergesIntoTheEgoLane) {
   const auto& runs = cruise_runs("HighwayCutIn", watch);
   int events = 0;
   for (const auto& o : runs) {
-    bool ok = o.log.cutin_started && o.log.cutin_in_ego_lane && o.log.cutin_done && o.log.cutin_min_lateral < 0.3 &&
+    // (It drives on at 80 % of the ego's speed at the start of the cut-in, as Bench2Drive's CutIn
+    // does, so the route may end before its 3 s in the ego lane are over.)
+    bool ok = o.log.cutin_started && o.log.cutin_in_ego_lane && o.log.cutin_min_lateral < 0.3 &&
               has(o, "ahead_at_start") && o.marks.at("ahead_at_start") > 3.0 && has(o, "at_80_percent");
     events += ok;
   }
