@@ -186,7 +186,10 @@ void run_engine_bench(const EngineBenchOptions& o) {
 
 }  // namespace
 
+void add_bench_scenarios_command(CLI::App& app);  // apps/cmd_bench_scenarios.cc
+
 void add_bench_engine_command(CLI::App& app) {
+  add_bench_scenarios_command(app);  // (registered here: main.cc calls this after add_bench_commands)
   auto* bench = app.get_subcommand("bench");
   auto* cmd = bench->add_subcommand("engine", "CriticVLA engine: latency per frame on one core, parameters, FLOPs, "
                                                "training samples/s");

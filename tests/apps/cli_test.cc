@@ -114,3 +114,18 @@ TEST(Cli, SuiteRunUsesWorkerProcessesAndResumes) {
   EXPECT_EQ(rec["status"], nlohmann::json::parse(original)["status"]);
   fs::remove_all(out);
 }
+
+TEST(Cli, BenchScenariosPrintsMeanMedianAndMax) {
+  CliRun r = run_cli("bench scenarios --suite b2d220 --routes 2 --no-camera --json");
+  ASSERT_EQ(r.code, 0) << r.err;
+  auto j = nlohmann::json::parse(r.out);
+  EXPECT_EQ(j["routes"], 2);
+  EXPECT_EQ(j["agent"], "expert");
+  EXPECT_GT(j["mean_s"].get<double>(), 0.0);
+  EXPECT_LE(j["median_s"].get<double>(), j["max_s"].get<double>());
+  EXPECT_LE(j["mean_s"].get<double>(), j["max_s"].get<double>());
+  CliRun t = run_cli("bench scenarios --suite b2d220 --routes 1 --no-camera");
+  ASSERT_EQ(t.code, 0) << t.err;
+  for (const char* k : {"mean_s", "median_s", "max_s"}) EXPECT_NE(t.out.find(k), std::string::npos) << k;
+  EXPECT_NE(run_cli("bench scenarios --suite nope").code, 0);
+}
