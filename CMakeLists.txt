@@ -89,7 +89,8 @@ function(cvla_tests module)
     target_link_libraries(test_${module} PRIVATE ${ARGN} GTest::gtest GTest::gtest_main)
     target_compile_definitions(test_${module} PRIVATE
       CVLA_BINARY="$<TARGET_FILE:criticvla>" CVLA_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
-    if(module STREQUAL "apps" OR module STREQUAL "coordinator" OR module STREQUAL "web")
+    if(module STREQUAL "apps" OR module STREQUAL "coordinator" OR module STREQUAL "web" OR module STREQUAL "dataset"
+       OR module STREQUAL "train")
       add_dependencies(test_${module} criticvla)  # these tests start the binary
     endif()
     gtest_discover_tests(test_${module} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)

@@ -13,6 +13,7 @@
 
 #include "apps/commands.h"
 #include "engine/model/engine.h"
+#include "engine/train/trainer.h"
 
 namespace cvla::app {
 
@@ -179,6 +180,14 @@ void run_engine_bench(const EngineBenchOptions& o) {
       line("training, %s: %.1f samples/s (batch %d, forward + backward + AdamW, median of %d steps)",
            stage2 ? "Stage-2 (critic weights, teacher-forced critique)" : "Stage-1 (generator weights)", sps,
            o.train_batch, o.train_steps);
+    }
+    // The trainer's own step (engine/train): batch assembly from samples + augmentation + the above + clip.
+    for (auto stage : {train::Stage::Stage1, train::Stage::Stage2}) {
+      auto sps = train::measure_trainer_samples_per_s(stage, c, o.train_batch, o.train_steps, o.seed + 2);
+      if (!sps) return fail(kExitFailed, sps.message());
+      line("trainer step (criticvla train), %s: %.1f samples/s (batch %d: sample -> tensors, augmentation, forward, "
+           "backward, clip, AdamW; median of %d steps)",
+           train::to_string(stage), *sps, o.train_batch, o.train_steps);
     }
   }
   std::cout << os.str();

@@ -28,6 +28,9 @@ void add_results_commands(CLI::App& app);   // results, export b2d, import b2d
 void add_annotate_commands(CLI::App& app);  // annotate; bench annotate (after add_bench_commands)
 void add_bench_annotate_command(CLI::App& bench);  // bench annotate, from add_annotate_commands
 void add_report_commands(CLI::App& app);    // report, nightly compare
+void add_dataset_commands(CLI::App& app);   // dataset build|stats|show (CriticDrive)
+void add_train_commands(CLI::App& app);     // train stage1|stage2|init
+void add_eval_commands(CLI::App& app);      // eval open-loop
 
 // Parses repeated --set key=value; keys must start with one of `prefixes`.
 Result<std::map<std::string, std::string>> parse_settings(const std::vector<std::string>& items,

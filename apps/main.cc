@@ -4,6 +4,7 @@
 
 #include "apps/commands.h"
 #include "core/version.h"
+#include "engine/model/model_agent.h"
 
 namespace cvla::app {
 
@@ -44,6 +45,7 @@ int main(int argc, char** argv) {
   setenv("OPENBLAS_NUM_THREADS", "1", 0);
   setenv("OMP_NUM_THREADS", "1", 0);
   if (!std::getenv("SUMO_HOME")) setenv("SUMO_HOME", "/usr/share/sumo", 1);
+  cvla::model::register_model_agents();  // `stage1`, `criticvla` (libtorch agents; also in workers)
   CLI::App app{"criticvla: closed-loop driving benchmarks for critic-centric driving models"};
   app.require_subcommand(1);
   app.set_version_flag("--version", std::string(cvla::version()) + " (" + cvla::git_version() + ")");
@@ -58,6 +60,9 @@ int main(int argc, char** argv) {
   cvla::app::add_results_commands(app);
   cvla::app::add_annotate_commands(app);
   cvla::app::add_report_commands(app);
+  cvla::app::add_dataset_commands(app);
+  cvla::app::add_train_commands(app);
+  cvla::app::add_eval_commands(app);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

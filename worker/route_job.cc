@@ -2,7 +2,12 @@
 
 #include <fmt/format.h>
 
+#include <filesystem>
+#include <opencv2/imgproc.hpp>
+
+#include "core/hash.h"
 #include "engine/agents.h"
+#include "engine/dataset/collector.h"
 #include "scenarios/suite.h"
 
 namespace cvla {
@@ -12,7 +17,7 @@ namespace {
 // sim.* settings: how the world is sensed, not how the agent drives.
 Status apply_sim_settings(const std::map<std::string, std::string>& s, RunOptions* o) {
   for (const auto& [k, v] : s) {
-    if (k.rfind("sim.", 0) != 0) continue;
+    if (k.rfind("sim.", 0) != 0 || dataset::is_collect_key(k)) continue;  // sim.collect.*: collection
     auto as_int = [&](int lo, int hi, int* out) -> Status {
       char* end = nullptr;
       long x = std::strtol(v.c_str(), &end, 10);
@@ -38,11 +43,38 @@ Status apply_sim_settings(const std::map<std::string, std::string>& s, RunOption
       st = as_int(1, kMaxTicks, &o->max_ticks);
     } else {
       return Status::error(fmt::format("unknown setting '{}' (sim.camera, sim.rear_camera, sim.camera_width, "
-                                       "sim.camera_height, sim.max_ticks)", k));
+                                       "sim.camera_height, sim.max_ticks, sim.collect.*)", k));
     }
     if (!st) return st;
   }
   return Status::ok();
+}
+
+// OpenCV INTER_AREA, as the model's own area resize (engine/model/vla.cc) for integer factors.
+void area_resize(const Image& in, int height, int width, Image* out) {
+  out->width = width;
+  out->height = height;
+  out->channels = 3;
+  out->data.assign(static_cast<size_t>(width) * height * 3, 0);
+  if (in.width == width && in.height == height && in.channels == 3) {
+    out->data = in.data;
+    return;
+  }
+  cv::Mat src(in.height, in.width, CV_8UC(in.channels), const_cast<uint8_t*>(in.data.data()));
+  cv::Mat bgr = src;
+  if (in.channels == 4) cv::cvtColor(src, bgr, cv::COLOR_BGRA2BGR);
+  if (in.channels == 1) cv::cvtColor(src, bgr, cv::COLOR_GRAY2BGR);
+  cv::Mat dst(height, width, CV_8UC3, out->data.data());
+  cv::resize(bgr, dst, cv::Size(width, height), 0, 0, cv::INTER_AREA);
+}
+
+// The variant part of a shard's name: a short hash of the job's own settings other than
+// sim.collect.* ("" when there are none), so variants of one route and seed never share a file.
+std::string variant_hash(const std::map<std::string, std::string>& settings) {
+  std::string canon;
+  for (const auto& [k, v] : settings)
+    if (!dataset::is_collect_key(k)) canon += k + "=" + v + "\n";
+  return canon.empty() ? std::string() : hex64(fnv1a64(canon)).substr(0, 8);
 }
 
 }  // namespace
@@ -62,8 +94,52 @@ Result<RouteRecord> run_route_job(const RouteJob& job,
   opt.attempt = job.attempt;
   opt.cache_dir = job.cache_dir.empty() ? default_cache_dir() : job.cache_dir;
   opt.on_tick = on_tick;
+  // Collection (sim.collect.*): the expert wrapped so it keeps its frames, one shard per job.
+  auto collect = dataset::parse_collect_settings(opt.settings);
+  if (!collect) return collect.status();
+  std::unique_ptr<dataset::CollectingAgent> collector;
+  if (*collect) {
+    if (job.agent != "expert")
+      return Status::error(fmt::format("sim.collect.dir: collection needs the privileged expert agent, not '{}'",
+                                       job.agent));
+    if (!opt.render_camera) return Status::error("sim.collect.dir: collection needs the front camera (sim.camera=on)");
+    if ((**collect).every % std::max(1, (*agent)->tick_interval()) != 0)
+      return Status::error(fmt::format("sim.collect.every: {} is not a multiple of the agent's {} ticks per step",
+                                       (**collect).every, (*agent)->tick_interval()));
+    std::error_code ec;
+    std::filesystem::create_directories((**collect).dir, ec);
+    if (ec) return Status::error(fmt::format("sim.collect.dir: {}: {}", (**collect).dir, ec.message()));
+    dataset::ShardInfo info;
+    info.suite = job.suite;
+    info.route = job.route;
+    info.seed = job.seed;
+    info.variant = variant_hash(job.settings);
+    info.route_key = dataset::route_key(job.suite, job.route, job.seed, info.variant);
+    info.scenario_type = def->meta.scenario_type;
+    info.scenario_name = def->meta.scenario_name;
+    info.town = def->meta.town;
+    info.weather_id = def->meta.weather_id;
+    info.agent = job.agent;
+    info.settings = nlohmann::json(job.settings).dump();
+    collector = std::make_unique<dataset::CollectingAgent>(std::move(*agent), **collect, std::move(info), area_resize);
+  }
   std::unique_ptr<ScenarioHooks> hooks = def->make_hooks ? def->make_hooks() : nullptr;
-  return run_route(def->setup, def->meta, **agent, hooks.get(), opt);
+  Agent& driver = collector ? static_cast<Agent&>(*collector) : **agent;
+  RouteRecord rec = run_route(def->setup, def->meta, driver, hooks.get(), opt);
+  if (collector) {
+    std::string path = collector->shard_path();
+    dataset::Shard shard = collector->finish(rec.ticks, rec.status());
+    rec.agent_stats["collect_frames"] = shard.frames.size();
+    rec.agent_stats["collect_perturbations"] = shard.info.perturbations;
+    rec.agent_stats["collect_file"] = path;
+    Status st = dataset::write_shard(path, shard);
+    if (!st) {
+      // The route ran but its data is lost: a failure the campaign retries.
+      rec.end = RouteEnd::SimulationCrashed;
+      rec.agent_stats["error"] = "collect: " + st.message();
+    }
+  }
+  return rec;
 }
 
 }  // namespace cvla

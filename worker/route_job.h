@@ -22,6 +22,10 @@ struct RouteJob {
 
 // Bad input (unknown suite, route, agent, sim setting) is an error Status; anything that goes
 // wrong once the route runs is a record with a Failed status.
+// sim.collect.* settings (engine/dataset/collector.h) make the job a CriticDrive collection: the
+// expert's frames go to one shard <sim.collect.dir>/<suite>_r<route>_s<seed>[_<variant>].h5,
+// written atomically after the route; agent_stats gets collect_frames, collect_perturbations and
+// collect_file, and a shard that cannot be written makes the record "Failed - Simulation crashed".
 Result<RouteRecord> run_route_job(const RouteJob& job,
                                   const std::function<void(const World&, const SensorFrame&, const AgentOutput*)>& on_tick = {});
 

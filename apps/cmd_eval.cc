@@ -1,0 +1,92 @@
+// criticvla eval open-loop: waypoint errors of Stage-1 and of the refinement, and the critique's
+// risk precision / recall against the annotator, on a CriticDrive file (engine/train/eval.h).
+#include <fmt/format.h>
+
+#include <filesystem>
+#include <functional>
+#include <iostream>
+#include <memory>
+
+#include "apps/commands.h"
+#include "engine/model/engine.h"
+#include "engine/train/data_split.h"
+#include "engine/train/eval.h"
+
+namespace cvla::app {
+
+// Defined in cmd_train.cc: --data FILE.h5 | synthetic:N.
+Result<std::unique_ptr<criticdrive::SampleSource>> open_train_data(const std::string& spec, nlohmann::json* info,
+                                                                   std::function<bool(int64_t)>* val_of);
+
+void add_eval_commands(CLI::App& app) {
+  auto* ev = app.add_subcommand("eval", "Evaluate checkpoints");
+  ev->require_subcommand(1);
+  struct Opts {
+    std::string data, model, split = "val", decode = "constrained";
+    int64_t max_samples = 0;
+    double val_fraction = -1;
+    int64_t seed = -1;
+    bool json = false;
+  };
+  auto o = std::make_shared<Opts>();
+  auto* ol = ev->add_subcommand("open-loop", "Route / speed waypoint L2 errors (Stage-1 A0, refined A1) on GT, MGS and "
+                                             "EPAS samples; critique risk precision / recall; well-formed share");
+  ol->add_option("--data", o->data, "CriticDrive file (.h5), or synthetic:N")->required();
+  ol->add_option("--model", o->model, "Checkpoint to evaluate")->required();
+  ol->add_option("--split", o->split, "val (default), train or all: the route split recorded in the checkpoint");
+  ol->add_option("--max-samples", o->max_samples, "Evaluate at most this many samples, evenly spaced (0: all)")
+      ->check(CLI::Range(int64_t{0}, int64_t{1} << 40));
+  ol->add_option("--decode", o->decode, "Critique decoding: constrained (default) or free");
+  ol->add_option("--val-fraction", o->val_fraction, "Override the checkpoint's split fraction")->check(CLI::Range(0.0, 0.95));
+  ol->add_option("--seed", o->seed, "Override the checkpoint's split seed")->check(CLI::Range(int64_t{0}, INT64_MAX));
+  ol->add_flag("--json", o->json, "Print the report as JSON");
+  ol->callback([o] {
+    if (o->split != "val" && o->split != "train" && o->split != "all")
+      return fail(kExitBadInput, "--split: expected val, train or all, got '" + o->split + "'");
+    auto settings = model::EngineSettings::from_map({{"decode", o->decode}});
+    if (!settings) return fail(kExitBadInput, "--decode: " + settings.message());
+    std::error_code ec;
+    if (!std::filesystem::is_regular_file(o->model, ec)) return fail(kExitBadInput, "--model " + o->model + ": no such file");
+    model::CheckpointMeta meta;
+    auto engine = model::Engine::load(o->model, nullptr, &meta);
+    if (!engine) return fail(kExitBadInput, engine.message());
+    nlohmann::json info;
+    std::function<bool(int64_t)> file_split;
+    auto data = open_train_data(o->data, &info, &file_split);
+    if (!data) return fail(kExitBadInput, data.message());
+    // The split the checkpoint was trained with (manifest.split), unless overridden.
+    const nlohmann::json split = meta.manifest.value("split", nlohmann::json::object());
+    double fraction = o->val_fraction >= 0 ? o->val_fraction : split.value("val_fraction", 0.1);
+    uint64_t seed = o->seed >= 0 ? static_cast<uint64_t>(o->seed) : split.value("seed", uint64_t{1});
+    // A dataset file's own split unless the checkpoint was trained on another one (or overridden).
+    const bool use_file = file_split && o->val_fraction < 0 && o->seed < 0 &&
+                          (split.empty() || split.value("by", std::string()).rfind("dataset file", 0) == 0);
+    std::vector<int64_t> idx;
+    if (o->split == "all") {
+      for (int64_t i = 0; i < (*data)->size(); ++i) idx.push_back(i);
+    } else if (use_file) {
+      for (int64_t i = 0; i < (*data)->size(); ++i)
+        if (file_split(i) == (o->split == "val")) idx.push_back(i);
+    } else {
+      auto s = train::split_by_route(**data, fraction, seed);
+      idx = o->split == "val" ? s.val : s.train;
+    }
+    idx = train::evenly_spaced(idx, o->max_samples);
+    if (idx.empty()) return fail(kExitBadInput, fmt::format("--split {}: no samples in {}", o->split, o->data));
+    const bool critic = meta.stage == "stage2";
+    auto rep = train::evaluate_open_loop(*engine, **data, idx, critic, *settings);
+    if (!rep) return fail(kExitFailed, rep.message());
+    rep->model_path = o->model;
+    rep->model_stage = meta.stage;
+    rep->data = o->data;
+    rep->split = o->split == "all" ? "all"
+                 : use_file ? o->split + " (the dataset file's split)"
+                            : fmt::format("{} (routes by key, seed {}, fraction {})", o->split, seed, fraction);
+    if (o->json)
+      std::cout << rep->to_json().dump(2) << std::endl;
+    else
+      std::cout << rep->to_text();
+  });
+}
+
+}  // namespace cvla::app

@@ -1,0 +1,206 @@
+// criticvla train stage1|stage2|init: train the CriticVLA engine (engine/train/trainer.h) on a
+// CriticDrive file, or write a freshly initialised checkpoint.
+//
+// --data FILE.h5 opens the dataset through engine/dataset/dataset_file.h (open_dataset);
+// --data synthetic:N trains on N synthetic samples (engine/train/synthetic_samples.h) for smoke
+// tests without a dataset.
+#include <fmt/format.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <cstdio>
+#include <functional>
+#include <filesystem>
+#include <iostream>
+#include <memory>
+
+#include "apps/commands.h"
+#include "engine/model/engine.h"
+#include "engine/train/synthetic_samples.h"
+#include "engine/train/trainer.h"
+
+#if __has_include("engine/dataset/dataset_file.h")
+#include "engine/dataset/dataset_file.h"
+#define CVLA_HAVE_DATASET 1
+#endif
+
+namespace cvla::app {
+
+namespace fs = std::filesystem;
+
+// Opens --data for `train` and `eval` (declared again in cmd_eval.cc): a CriticDrive file
+// (engine/dataset/dataset_file.h), or "synthetic:N". `info` gets what the checkpoint manifest
+// records about the data (path, size, modification time, the file's attributes); `val_of`, for a
+// dataset file, the split the file records (by route unit, all seeds of a route on one side).
+Result<std::unique_ptr<criticdrive::SampleSource>> open_train_data(const std::string& spec, nlohmann::json* info,
+                                                                   std::function<bool(int64_t)>* val_of) {
+  nlohmann::json& i = *info;
+  if (spec.rfind("synthetic:", 0) == 0) {
+    train::SyntheticSpec ss;
+    try {
+      size_t used = 0;
+      ss.samples = std::stoi(spec.substr(10), &used);
+      if (used != spec.size() - 10 || ss.samples < 1) throw std::invalid_argument("n");
+    } catch (const std::exception&) {
+      return Status::error("--data " + spec + ": expected synthetic:N with N >= 1");
+    }
+    ss.routes = std::max(2, ss.samples / 6);
+    i = {{"path", spec}, {"synthetic", {{"samples", ss.samples}, {"routes", ss.routes}, {"seed", ss.seed}}}};
+    return std::unique_ptr<criticdrive::SampleSource>(
+        std::make_unique<criticdrive::MemorySampleSource>(train::synthetic_samples(ss)));
+  }
+  std::error_code ec;
+  if (!fs::is_regular_file(spec, ec)) return Status::error("--data " + spec + ": no such file");
+  auto abs = fs::absolute(spec, ec);
+  i = {{"path", ec ? spec : abs.string()}, {"bytes", static_cast<int64_t>(fs::file_size(spec, ec))}};
+  struct stat st{};
+  if (::stat(spec.c_str(), &st) == 0) i["mtime_unix_s"] = static_cast<int64_t>(st.st_mtime);
+#ifdef CVLA_HAVE_DATASET
+  auto f = dataset::DatasetFile::open(spec);
+  if (!f) return Status::error("--data " + spec + ": " + f.message());
+  const auto& a = (*f)->info();
+  i["attributes"] = {{"mix", a.mix},
+                     {"code_version", a.code_version},
+                     {"stage1", a.stage1},
+                     {"weights", a.weights},
+                     {"seed", a.seed},
+                     {"epas_per_frame", a.epas_per_frame},
+                     {"val_fraction", a.val_fraction},
+                     {"image_height", a.image_height},
+                     {"image_width", a.image_width},
+                     {"shards", a.shards},
+                     {"routes", a.routes},
+                     {"frames", a.frames},
+                     {"samples", a.samples}};
+  const dataset::DatasetFile* raw = f->get();
+  if (val_of) *val_of = [raw](int64_t k) { return raw->split(k) == dataset::Split::Val; };
+  return std::unique_ptr<criticdrive::SampleSource>(std::move(*f));
+#else
+  return Status::error("--data " + spec + ": this build has no CriticDrive file reader (engine/dataset/dataset_file.h)"
+                       "; use --data synthetic:N");
+#endif
+}
+
+namespace {
+
+struct TrainCli {
+  train::TrainOptions opt;
+  std::string data, mix = "full";
+  bool no_augment = false, resplit = false;
+};
+
+void add_common(CLI::App* c, TrainCli& o) {
+  auto& t = o.opt;
+  c->add_option("--data", o.data, "CriticDrive file (.h5), or synthetic:N for N synthetic samples")->required();
+  c->add_option("--out", t.out_dir, "Output directory: epoch_XX.ckpt, last.ckpt, train_log.jsonl, trainer.state")
+      ->required();
+  c->add_option("--epochs", t.epochs, "Epochs (default 13, the paper's)")->check(CLI::Range(1, 10000));
+  c->add_option("--batch", t.batch, "Batch size (default 16)")->check(CLI::Range(1, 4096));
+  c->add_option("--lr", t.lr, "Peak learning rate of the one-cycle schedule (default 1e-3)")
+      ->check(CLI::Range(1e-9, 1.0));
+  c->add_option("--weight-decay", t.weight_decay, "AdamW weight decay (default 0.1)")->check(CLI::Range(0.0, 10.0));
+  c->add_option("--warmup", t.warmup, "Share of steps spent warming up (default 0.05)")->check(CLI::Range(0.0, 0.99));
+  c->add_option("--clip", t.clip, "Gradient-norm clip (default 0.3)")->check(CLI::Range(1e-6, 1e6));
+  c->add_option("--w-route", t.w_route, "Loss weight of SmoothL1(route) (default 1)")->check(CLI::Range(0.0, 1e6));
+  c->add_option("--w-speed", t.w_speed, "Loss weight of SmoothL1(speed) (default 1)")->check(CLI::Range(0.0, 1e6));
+  c->add_option("--seed", t.seed, "Seed: initial weights, split, sampling, augmentation (default 1)");
+  c->add_option("--val-fraction", t.val_fraction,
+                 "Share of routes held out (default 0.1; a dataset file's own split is used unless --resplit)")
+      ->check(CLI::Range(0.0, 0.95));
+  c->add_flag("--resplit", o.resplit, "Ignore a dataset file's split: hold out routes by key hash (--seed, --val-fraction)");
+  c->add_option("--max-samples", t.max_samples, "Use at most this many samples of the stage's kinds (0: all)")
+      ->check(CLI::Range(int64_t{0}, int64_t{1} << 40));
+  c->add_option("--epoch-samples", t.epoch_samples, "Weighted draws per epoch (0: the number of training samples)")
+      ->check(CLI::Range(int64_t{0}, int64_t{1} << 40));
+  c->add_option("--val-max", t.val_max, "Validate on at most this many samples per epoch (default 2000)")
+      ->check(CLI::Range(int64_t{0}, int64_t{1} << 40));
+  c->add_flag("--no-augment", o.no_augment, "No image augmentation");
+  c->add_flag("--resume", t.resume, "Continue the run in --out from its last completed epoch");
+  c->add_option("--stop-after-epoch", t.stop_after_epoch, "Stop after this epoch (continue later with --resume)")
+      ->check(CLI::Range(1, 10000));
+  c->add_option("--log-every", t.log_every, "Progress line every N steps (0: none; default 50)")
+      ->check(CLI::Range(0, 1000000));
+}
+
+void run_train(TrainCli& o) {
+  o.opt.augment.enabled = !o.no_augment;
+  o.opt.tty = ::isatty(::fileno(stderr)) != 0;
+  if (o.opt.stage == train::Stage::Stage2) {
+    if (o.mix != "base" && o.mix != "full") return fail(kExitBadInput, "--mix: expected base or full, got '" + o.mix + "'");
+    o.opt.mix = o.mix == "base" ? train::Mix::Base : train::Mix::Full;
+    std::error_code ec;
+    if (!fs::is_regular_file(o.opt.init, ec)) return fail(kExitBadInput, "--init " + o.opt.init + ": no such file");
+  }
+  nlohmann::json info;
+  std::function<bool(int64_t)> file_split;
+  auto src = open_train_data(o.data, &info, &file_split);
+  if (!src) return fail(kExitBadInput, src.message());
+  if (file_split && !o.resplit) {
+    o.opt.val_of = file_split;
+    o.opt.split_name = "dataset file (/samples/split, by route unit)";
+  }
+  auto r = train::run_training(o.opt, **src, info, &std::cerr);
+  if (!r) return fail(kExitFailed, r.message());
+  if (r->epochs.empty()) {
+    std::cout << fmt::format("{}: nothing to do, {} already has all {} epochs ({})\n", train::to_string(o.opt.stage),
+                             o.opt.out_dir, o.opt.epochs, r->last_checkpoint);
+    return;
+  }
+  const auto& last = r->epochs.back();
+  std::cout << fmt::format("{}: epochs {}..{} done; last checkpoint {}; val {}\n", train::to_string(o.opt.stage),
+                           r->first_epoch, r->last_epoch, r->last_checkpoint, last.val.dump());
+}
+
+}  // namespace
+
+void add_train_commands(CLI::App& app) {
+  auto* tr = app.add_subcommand("train", "Train the CriticVLA engine (Stage-1, Stage-2) or write a fresh checkpoint");
+  tr->require_subcommand(1);
+
+  auto o1 = std::make_shared<TrainCli>();
+  o1->opt.stage = train::Stage::Stage1;
+  auto* s1 = tr->add_subcommand("stage1", "Stage-1 on the expert (GT) frames: SmoothL1 on route and speed points");
+  add_common(s1, *o1);
+  s1->add_option("--config", o1->opt.config, "Architecture override key=value (repeatable), e.g. d_model=96");
+  s1->callback([o1] { run_train(*o1); });
+
+  auto o2 = std::make_shared<TrainCli>();
+  o2->opt.stage = train::Stage::Stage2;
+  auto* s2 = tr->add_subcommand("stage2", "Stage-2 (critic weights only) on CriticDrive samples: CE(critique) + "
+                                          "SmoothL1 on the refined route and speed");
+  add_common(s2, *o2);
+  s2->add_option("--init", o2->opt.init, "The Stage-1 checkpoint to start from")->required();
+  s2->add_option("--mix", o2->mix, "base (MGS + 15% GT) or full ((MGS + GT) and EPAS 1:1; default)");
+  s2->add_option("--w-lang", o2->opt.w_lang, "Loss weight of the critique cross-entropy (default 1)")
+      ->check(CLI::Range(0.0, 1e6));
+  s2->callback([o2] { run_train(*o2); });
+
+  struct InitOpts {
+    std::string out;
+    std::vector<std::string> config;
+    uint64_t seed = 1;
+  };
+  auto oi = std::make_shared<InitOpts>();
+  auto* in = tr->add_subcommand("init", "Write a freshly initialised (untrained) checkpoint, stage \"init\" (smoke tests)");
+  in->add_option("--out", oi->out, "Checkpoint file to write")->required();
+  in->add_option("--config", oi->config, "Architecture override key=value (repeatable)");
+  in->add_option("--seed", oi->seed, "Seed of the weights (default 1)");
+  in->callback([oi] {
+    model::ModelConfig cfg;
+    for (const auto& kv : oi->config) {
+      auto eq = kv.find('=');
+      if (eq == std::string::npos) return fail(kExitBadInput, "--config '" + kv + "': expected key=value");
+      if (auto st = cfg.set(kv.substr(0, eq), kv.substr(eq + 1)); !st) return fail(kExitBadInput, "--config: " + st.message());
+    }
+    auto e = model::Engine::create(cfg, oi->seed);
+    if (!e) return fail(kExitBadInput, e.message());
+    model::CheckpointMeta meta;
+    meta.stage = "init";
+    meta.manifest = {{"note", "freshly initialised weights, not trained"}, {"seed", oi->seed}, {"config", oi->config}};
+    if (auto st = e->save(oi->out, meta); !st) return fail(kExitFailed, st.message());
+    std::cout << fmt::format("wrote {} (untrained, stage init, {} parameters)\n", oi->out, e->parameter_counts().total());
+  });
+}
+
+}  // namespace cvla::app

@@ -1,0 +1,191 @@
+#include "engine/dataset/collector.h"
+
+#include <fmt/format.h>
+
+#include <cmath>
+#include <cstdlib>
+
+#include "core/hash.h"
+#include "engine/expert/expert_config.h"
+
+namespace cvla::dataset {
+
+namespace {
+
+constexpr const char* kDirKey = "sim.collect.dir";
+constexpr const char* kEveryKey = "sim.collect.every";
+constexpr const char* kPerturbKey = "sim.collect.perturb";
+constexpr const char* kStillKey = "sim.collect.still_every";
+constexpr double kTick = 0.05;  // s, the world's fixed step (sim/world.h kTickSeconds)
+
+enum PerturbKind { kSteer = 0, kBrake = 1, kThrottle = 2 };
+
+}  // namespace
+
+bool is_collect_key(const std::string& key) { return key.rfind("sim.collect.", 0) == 0; }
+
+Result<std::optional<CollectOptions>> parse_collect_settings(const std::map<std::string, std::string>& s) {
+  CollectOptions o;
+  bool any = false, dir = false, still = false;
+  for (const auto& [k, v] : s) {
+    if (!is_collect_key(k)) continue;
+    any = true;
+    if (k == kDirKey) {
+      if (v.empty()) return Status::error(fmt::format("{}: empty path", k));
+      o.dir = v;
+      dir = true;
+    } else if (k == kEveryKey) {
+      char* end = nullptr;
+      long x = std::strtol(v.c_str(), &end, 10);
+      if (end == v.c_str() || *end || x < 1 || x > 1000)
+        return Status::error(fmt::format("{}: '{}' is not an integer in [1, 1000]", k, v));
+      o.every = static_cast<int>(x);
+    } else if (k == kPerturbKey) {
+      char* end = nullptr;
+      double x = std::strtod(v.c_str(), &end);
+      if (end == v.c_str() || *end || !(x >= 0.0 && x <= 5.0))
+        return Status::error(fmt::format("{}: '{}' is not a rate in [0, 5] per second", k, v));
+      o.perturb = x;
+    } else if (k == kStillKey) {
+      char* end = nullptr;
+      long x = std::strtol(v.c_str(), &end, 10);
+      if (end == v.c_str() || *end || x < 0 || x > 100000)
+        return Status::error(fmt::format("{}: '{}' is not an integer in [0, 100000]", k, v));
+      o.still_every = static_cast<int>(x);
+      still = true;
+    } else {
+      return Status::error(
+          fmt::format("unknown setting '{}' ({}, {}, {}, {})", k, kDirKey, kEveryKey, kPerturbKey, kStillKey));
+    }
+  }
+  if (!still) o.still_every = (o.still_every + o.every - 1) / o.every * o.every;  // the default, on the grid
+  if (o.still_every % o.every != 0)
+    return Status::error(fmt::format("{}: {} is not a multiple of {} ({})", kStillKey, o.still_every, kEveryKey, o.every));
+  if (!any) return std::optional<CollectOptions>();
+  if (!dir) return Status::error(fmt::format("{} is required with the other sim.collect.* settings", kDirKey));
+  return std::optional<CollectOptions>(o);
+}
+
+CollectingAgent::CollectingAgent(std::unique_ptr<Agent> inner, CollectOptions opt, ShardInfo info,
+                                 ImageResizer resize)
+    : inner_(std::move(inner)),
+      opt_(std::move(opt)),
+      resize_(std::move(resize)),
+      rng_(derive_seed(info.seed ^ fnv1a64(info.route_key), "collect.perturb")) {
+  shard_.info = std::move(info);
+  shard_.info.every = opt_.every;
+  shard_.info.perturb = opt_.perturb;
+  shard_.info.still_every = opt_.still_every;
+  shard_.info.image_height = opt_.image_height;
+  shard_.info.image_width = opt_.image_width;
+}
+
+std::string CollectingAgent::shard_path() const {
+  return opt_.dir + "/" + shard_file_name(shard_.info.suite, shard_.info.route, shard_.info.seed, shard_.info.variant);
+}
+
+void CollectingAgent::track_stop_signs(const PrivilegedSnapshot& s, double dt) {
+  const Pose2 ego = s.ego.pose();
+  for (const StopSign& sg : s.stop_signs) {
+    if (served_.count(sg.id)) continue;
+    Vec2 local = ego.to_local(sg.trigger_center);
+    if (local.x() < -expert::kStopSignServeDistance && std::abs(local.y()) < 2 * expert::kStopSignLateral) {
+      served_.insert(sg.id);  // behind us: passed
+      continue;
+    }
+    if (local.norm() < expert::kStopSignServeDistance && s.ego.speed < expert::kStopSignStopSpeed) {
+      double& held = hold_[sg.id];
+      held += dt;
+      if (held >= expert::kStopSignHold) served_.insert(sg.id);
+    } else {
+      hold_[sg.id] = 0.0;
+    }
+  }
+}
+
+Result<AgentOutput> CollectingAgent::step(const SensorFrame& frame, const PrivilegedSnapshot* priv) {
+  auto r = inner_->step(frame, priv);
+  if (!r) return r;
+  if (!priv) return Status::error("collect: the agent got no privileged snapshot");
+  AgentOutput out = std::move(r).value();
+  const double dt = last_time_ < 0 ? kTick * tick_interval() : frame.time - last_time_;
+  last_time_ = frame.time;
+  track_stop_signs(*priv, dt);
+  if (frame.speed < kStillSpeed) {
+    if (still_since_ < 0) still_since_ = frame.time;
+  } else {
+    still_since_ = -1.0;
+  }
+  if (!have_map_ && priv->lanes) {
+    shard_.lanes = priv->lanes->lanes();
+    have_map_ = true;
+  }
+  const int tick = static_cast<int>(std::lround(frame.time / kTick));
+
+  // The perturbation state: end one that ran out, maybe start one.
+  if (until_ >= 0 && frame.time >= until_ - 1e-9) {
+    last_end_ = until_;
+    until_ = -1.0;
+  }
+  if (until_ < 0 && opt_.perturb > 0 && frame.time >= kPerturbNotBefore) {
+    double p = 1.0 - std::exp(-opt_.perturb * dt);
+    if (rng_.uniform() < p) {
+      until_ = frame.time + rng_.uniform(kPerturbMinDuration, kPerturbMaxDuration);
+      kind_ = rng_.uniform_int(0, 2);
+      if (kind_ == kSteer)
+        amount_ = rng_.uniform(kPerturbSteerMin, kPerturbSteerMax) * (rng_.uniform() < 0.5 ? -1.0 : 1.0);
+      else if (kind_ == kBrake)
+        amount_ = rng_.uniform(kPerturbBrakeMin, kPerturbBrakeMax);
+      else
+        amount_ = rng_.uniform(kPerturbThrottleMin, kPerturbThrottleMax);
+      ++shard_.info.perturbations;
+    }
+  }
+  if (until_ >= 0) {
+    Control& c = out.control;
+    if (kind_ == kSteer) {
+      c.steer = std::clamp(c.steer + amount_, -1.0, 1.0);
+    } else if (kind_ == kBrake) {
+      c.brake = std::max(c.brake, amount_);
+      c.throttle = 0.0;
+    } else {
+      c.throttle = std::clamp(c.throttle + amount_, 0.0, 1.0);
+      c.brake = 0.0;
+    }
+    return out;  // a perturbed frame is not an expert frame
+  }
+  if ((tick - 1) % opt_.every != 0 || !out.plan) return out;
+  if (opt_.still_every > 0 && still_since_ >= 0 && frame.time - still_since_ > kStillGrace &&
+      (tick - 1) % opt_.still_every != 0)
+    return out;  // standing for a while: thinned
+  if (frame.front.empty()) return Status::error("collect: no front camera image (sim.camera must be on)");
+
+  FrameRecord rec;
+  rec.step = tick;
+  rec.time = frame.time;
+  resize_(frame.front, opt_.image_height, opt_.image_width, &rec.image);
+  rec.speed = frame.speed;
+  rec.target_points = frame.target_points;
+  if (rec.target_points.empty()) rec.target_points.push_back(Vec2::Zero());
+  while (static_cast<int>(rec.target_points.size()) < kTargetPoints) rec.target_points.push_back(rec.target_points.back());
+  rec.target_points.resize(kTargetPoints);
+  criticdrive::SnapshotContext ctx;
+  ctx.served_stop_signs.assign(served_.begin(), served_.end());
+  rec.scene = criticdrive::input_from_snapshot(*priv, *out.plan, *out.plan, ctx);
+  rec.scene.lanes = nullptr;  // the shard's lane map replaces the world's pointer
+  rec.ego_pose = priv->ego.pose();
+  rec.scene.lane_pose = rec.ego_pose;
+  rec.control = out.control;
+  rec.recovery = last_end_ >= 0 ? frame.time - last_end_ : -1.0;
+  shard_.frames.push_back(std::move(rec));
+  return out;
+}
+
+Shard CollectingAgent::finish(int ticks, const std::string& route_end) {
+  shard_.info.ticks = ticks;
+  shard_.info.route_end = route_end;
+  shard_.info.frames = static_cast<int64_t>(shard_.frames.size());
+  return std::move(shard_);
+}
+
+}  // namespace cvla::dataset

@@ -1,0 +1,203 @@
+// The learned agents (engine/model/model_agent.h). No libtorch include: this TU only sees
+// engine/model/engine.h, so it compiles in a second, not twenty.
+#include "engine/model/model_agent.h"
+
+#include <fmt/format.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdlib>
+#include <filesystem>
+#include <map>
+#include <optional>
+#include <vector>
+
+#include "core/agent.h"
+#include "engine/agents.h"
+#include "engine/controller.h"
+#include "engine/model/engine.h"
+
+namespace cvla::model {
+
+namespace fs = std::filesystem;
+
+namespace {
+
+// The source tree this file was compiled from: __FILE__ is absolute in CMake builds.
+std::string compiled_source_dir() {
+  std::string f = __FILE__;
+  const std::string tail = "engine/model/model_agent.cc";
+  if (f.size() > tail.size() && f.compare(f.size() - tail.size(), tail.size(), tail) == 0)
+    return f.substr(0, f.size() - tail.size());
+  return "";
+}
+
+Plan move_plan(const Plan& p, const Pose2& from, const Pose2& to) {
+  Plan out;
+  for (int i = 0; i < kRoutePoints; ++i) out.route[i] = to.to_local(from.to_world(p.route[i]));
+  for (int i = 0; i < kSpeedPoints; ++i) out.speed[i] = to.to_local(from.to_world(p.speed[i]));
+  return out;
+}
+
+class ModelAgent : public Agent {
+ public:
+  explicit ModelAgent(bool critic_agent) : critic_agent_(critic_agent) {}
+  std::string name() const override { return critic_agent_ ? "criticvla" : "stage1"; }
+
+  Status setup(const AgentContext& ctx) override {
+    const std::string me = name();
+    static const char* known[] = {"model",  "mode",     "steps",    "noise",      "noise_seed", "decode",
+                                  "kv_cache", "max_text", "plan_every", "creep", "speed", "checkpoint"};
+    std::map<std::string, std::string> engine_keys;
+    for (const auto& [k, v] : ctx.settings) {
+      if (std::find_if(std::begin(known), std::end(known), [&](const char* n) { return k == n; }) == std::end(known))
+        return Status::error(fmt::format("{}: unknown setting agent.{} (known: model, mode, steps, noise, noise_seed, "
+                                         "decode, kv_cache, max_text, plan_every, creep, speed, checkpoint)", me, k));
+      if (k != "model" && k != "checkpoint" && k != "plan_every" && k != "creep" && k != "speed") engine_keys[k] = v;
+    }
+    if (!engine_keys.count("mode")) engine_keys["mode"] = critic_agent_ ? "critic" : "stage1";
+    if (!critic_agent_ && engine_keys["mode"] != "stage1")
+      return Status::error(fmt::format("stage1: agent.mode={} is not allowed (the stage1 agent runs Stage-1 only; "
+                                       "use --agent criticvla)", engine_keys["mode"]));
+    auto s = EngineSettings::from_map(engine_keys);
+    if (!s) return Status::error(me + ": " + s.message());
+    settings_ = *s;
+
+    plan_every_ = 2;
+    if (auto it = ctx.settings.find("plan_every"); it != ctx.settings.end()) {
+      char* end = nullptr;
+      long v = std::strtol(it->second.c_str(), &end, 10);
+      if (end == it->second.c_str() || *end || v < 1 || v > 20)
+        return Status::error(fmt::format("{}: agent.plan_every: '{}' is not an integer in [1, 20]", me, it->second));
+      plan_every_ = static_cast<int>(v);
+    }
+    speed_cap_ = 1e9;
+    if (auto it = ctx.settings.find("speed"); it != ctx.settings.end()) {
+      char* end = nullptr;
+      double v = std::strtod(it->second.c_str(), &end);
+      if (end == it->second.c_str() || *end || !(v >= 0) || !std::isfinite(v))
+        return Status::error(fmt::format("{}: agent.speed: '{}' is not a speed >= 0 (m/s)", me, it->second));
+      speed_cap_ = v;
+    }
+    ControllerConfig cc;
+    if (auto it = ctx.settings.find("creep"); it != ctx.settings.end()) {
+      if (it->second != "on" && it->second != "off")
+        return Status::error(fmt::format("{}: agent.creep: expected on or off, got '{}'", me, it->second));
+      cc.creep = it->second == "on";
+    }
+    controller_ = PlanController(cc);
+
+    std::string path;
+    auto mit = ctx.settings.find("model"), cit = ctx.settings.find("checkpoint");
+    if (mit != ctx.settings.end() && cit != ctx.settings.end() && mit->second != cit->second)
+      return Status::error(fmt::format("{}: agent.model={} and agent.checkpoint={} disagree (they are the same setting)",
+                                       me, mit->second, cit->second));
+    if (mit != ctx.settings.end() || cit != ctx.settings.end()) {
+      path = (mit != ctx.settings.end() ? mit : cit)->second;
+    } else {
+      auto d = default_model_path();
+      if (!d) return Status::error(me + ": " + d.message());
+      path = *d;
+    }
+    std::error_code ec;
+    if (!fs::is_regular_file(path, ec))
+      return Status::error(fmt::format("{}: agent.model {}: no such checkpoint file", me, path));
+    CheckpointMeta meta;
+    auto e = Engine::load(path, nullptr, &meta);
+    if (!e) return Status::error(me + ": " + e.message());
+    if (settings_.mode != CriticMode::None && meta.stage != "stage2" && meta.stage != "init")
+      return Status::error(fmt::format("{}: checkpoint {} is a '{}' checkpoint without a trained critic; mode {} needs "
+                                       "a stage2 checkpoint (or use --agent stage1 / agent.mode=stage1)",
+                                       me, path, meta.stage, to_string(settings_.mode)));
+    engine_ = std::make_unique<Engine>(std::move(*e));
+    model_path_ = path;
+    last_.reset();
+    steps_ = 0;
+    return Status::ok();
+  }
+
+  Result<AgentOutput> step(const SensorFrame& frame, const PrivilegedSnapshot*) override {
+    const Pose2 now{frame.gnss, frame.compass};
+    if (!last_ || steps_ % plan_every_ == 0) {
+      if (frame.front.empty())
+        return Status::error(name() + ": no front camera image in the sensor frame (is sim.camera off?)");
+      auto r = engine_->infer(frame, settings_);
+      if (!r) return Status::error(name() + ": " + r.message());
+      last_ = std::move(*r);
+      plan_pose_ = now;
+    }
+    ++steps_;
+    AgentOutput out;
+    Plan plan = move_plan(last_->plan(), plan_pose_, now);
+    if (double v = plan_desired_speed(plan); v > speed_cap_) {
+      // Cap: the speed points pulled towards the ego so the desired speed is the cap.
+      const double k = speed_cap_ / v;
+      for (auto& p : plan.speed) p *= k;
+    }
+    out.control = controller_.step(plan, frame.speed);
+    out.plan = plan;
+    if (settings_.mode != CriticMode::None) {
+      out.rough_plan = move_plan(last_->rough, plan_pose_, now);
+      out.critique = last_->critique();
+    }
+    return out;
+  }
+
+ private:
+  bool critic_agent_;
+  EngineSettings settings_;
+  int plan_every_ = 2;
+  double speed_cap_ = 1e9;
+  PlanController controller_;
+  std::unique_ptr<Engine> engine_;
+  std::string model_path_;
+  std::optional<EngineOutput> last_;
+  Pose2 plan_pose_;
+  int64_t steps_ = 0;
+};
+
+}  // namespace
+
+Result<std::string> default_model_path() {
+  if (const char* env = std::getenv("CRITICVLA_MODEL"); env && *env) {
+    std::error_code ec;
+    if (fs::is_regular_file(env, ec)) return std::string(env);
+    return Status::error(fmt::format("$CRITICVLA_MODEL={}: no such checkpoint file", env));
+  }
+  std::vector<std::string> tried;
+  std::error_code ec;
+  fs::path exe = fs::read_symlink("/proc/self/exe", ec);
+  if (!ec) {
+    fs::path d = exe.parent_path();
+    for (int up = 0; up <= 3 && !d.empty(); ++up) {
+      for (const fs::path& cand : {d / "models" / "default.ckpt", d / "share" / "criticvla" / "models" / "default.ckpt"}) {
+        tried.push_back(cand.string());
+        if (fs::is_regular_file(cand, ec)) return cand.string();
+      }
+      if (d == d.parent_path()) break;
+      d = d.parent_path();
+    }
+  }
+  if (std::string src = compiled_source_dir(); !src.empty()) {
+    fs::path cand = fs::path(src) / "models" / "default.ckpt";
+    tried.push_back(cand.string());
+    if (fs::is_regular_file(cand, ec)) return cand.string();
+  }
+  std::string where;
+  for (size_t i = 0; i < tried.size() && i < 3; ++i) where += (i ? ", " : "") + tried[i];
+  if (tried.size() > 3) where += fmt::format(" and {} more", tried.size() - 3);
+  return Status::error("no agent.model given and no shipped models/default.ckpt found (looked at " + where +
+                       "); set agent.model=PATH or $CRITICVLA_MODEL");
+}
+
+void register_model_agents() {
+  static const bool done = [] {
+    (void)register_agent("stage1", [] { return std::unique_ptr<Agent>(std::make_unique<ModelAgent>(false)); });
+    (void)register_agent("criticvla", [] { return std::unique_ptr<Agent>(std::make_unique<ModelAgent>(true)); });
+    return true;
+  }();
+  (void)done;
+}
+
+}  // namespace cvla::model

@@ -1,0 +1,56 @@
+// The learned agents: `stage1` (Stage-1 rough trajectory only) and `criticvla` (Stage-1, then the
+// critic: language critique + refinement, k steps). Both load a checkpoint at setup, run
+// Engine::infer on the front camera frame and drive the resulting plan with the same
+// PlanController (engine/controller.h) the expert uses. No libtorch in this header.
+//
+// Registration: cvla_engine cannot depend on libtorch, so these agents live here and are added to
+// the registry (engine/agents.h) by register_model_agents(). The `criticvla` binary calls it in
+// main() before parsing the command line, so `route run`, the campaign catalogue and `criticvla
+// worker` processes (the same binary) all know them. Idempotent.
+//
+// Planning rate: the engine runs every `plan_every` agent steps (default 2: 10 Hz on the 20 Hz
+// simulation, design.md's planning rate); the controller runs on every step (20 Hz, the rate its
+// PID gains assume) on the latest plan, moved rigidly into the current ego frame (GNSS + compass),
+// so a held plan still points at the same place on the road. tick_interval() is 1.
+//
+// Settings (agent.<key>=<value>; an unknown key fails setup):
+//   model       checkpoint path (default: the shipped models/default.ckpt, see default_model_path());
+//   checkpoint  the same (a campaign spec's `checkpoint = "..."` becomes agent.checkpoint)
+//   mode        stage1 | critic | implicit  (`criticvla` default critic; `stage1` accepts only stage1)
+//   steps       refinement steps k, 1..16 (default 1)
+//   noise       Gaussian sigma (m) added to A0 before the critic (default 0)
+//   noise_seed  seed of that noise (default 0; the stream also depends on the agent step)
+//   decode      constrained | free (default constrained)
+//   kv_cache    true | false (default true)
+//   max_text    cap on critique tokens (default: the model's)
+//   plan_every  run the engine every N agent steps, 1..20 (default 2)
+//   creep       on | off: the controller's deadlock creep (default on)
+//   speed       cap on the driven speed, m/s (default none): speed points scaled towards the ego
+//               when the plan's desired speed is above it (the expert's agent.speed; smoke routes
+//               set it)
+// A critic mode needs a checkpoint whose stage is "stage2" (or "init": freshly initialised weights,
+// for smoke tests); a Stage-1 checkpoint's critic is untrained, so that is a setup error.
+//
+// AgentOutput: `plan` = the plan driven (A_k, or A0 in stage1 mode), `rough_plan` = A0 (critic
+// modes only), `critique` = the last critique text ("" in stage1/implicit mode); on the steps in
+// between two engine runs the same (moved) plans and critique are reported again.
+#pragma once
+#include <string>
+
+#include "core/status.h"
+
+namespace cvla::model {
+
+// Adds `stage1` and `criticvla` to the agent registry (idempotent).
+void register_model_agents();
+
+// The checkpoint used when agent.model is not set, the first that exists of:
+//   1. $CRITICVLA_MODEL, when set (then nothing else is tried);
+//   2. <d>/models/default.ckpt and <d>/share/criticvla/models/default.ckpt for <d> = the
+//      executable's directory and its parents, three levels up (a build folder inside the source
+//      tree finds <source>/models; an install under PREFIX/bin finds PREFIX/share/criticvla/models);
+//   3. <the source tree this was compiled from>/models/default.ckpt.
+// Error (one line) listing where it looked when none exists.
+Result<std::string> default_model_path();
+
+}  // namespace cvla::model

@@ -1,0 +1,65 @@
+// Open-loop evaluation of a checkpoint on CriticDrive samples (`criticvla eval open-loop`).
+// No libtorch in this header.
+//
+// Per sample (its frame, its rough plan A0 and the expert plan A*):
+//   stage1   the model's own Stage-1 plan on the frame vs A*;
+//   input    the sample's A0 vs A* (what the critic was given; 0 for GT samples);
+//   refined  one critic step (language mode, greedy, constrained unless settings say otherwise)
+//            from the sample's A0 vs A*;
+//   baseline a plan that needs no model: straight ahead (route points at 1..20 m) at the current
+//            speed (speed points at v * 0.25 k) vs A*, for scale.
+// Errors are L2 distances in metres averaged over the 20 route / 10 speed points, then over the
+// samples, reported for GT, MGS and EPAS samples separately and all together. The generated
+// critique's six risk decisions (parsed from its text, critique_parse.h) are compared with the
+// annotator's (the sample's critique): per-risk precision and recall. Also the share of generated
+// critiques that are well formed (engine/model/tokenizer.h). A checkpoint without a trained critic
+// (stage "stage1") gets the Stage-1 numbers only.
+#pragma once
+#include <array>
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "core/status.h"
+#include "engine/criticdrive/sample.h"
+#include "engine/model/config.h"
+#include "engine/model/engine.h"
+
+namespace cvla::train {
+
+struct L2Error {
+  double route = 0, speed = 0;  // means (m)
+};
+
+struct KindEval {
+  int64_t n = 0;
+  L2Error stage1, input, refined, baseline;
+};
+
+struct RiskCounts {
+  int64_t tp = 0, fp = 0, fn = 0, tn = 0;
+  double precision() const { return tp + fp ? static_cast<double>(tp) / static_cast<double>(tp + fp) : 0.0; }
+  double recall() const { return tp + fn ? static_cast<double>(tp) / static_cast<double>(tp + fn) : 0.0; }
+};
+
+struct OpenLoopReport {
+  std::string model_path, model_stage, data, split;
+  int64_t samples = 0, routes = 0;
+  bool critic = false;                 // refinement and critique sections present
+  std::array<KindEval, 4> kinds;       // gt, mgs, epas, all
+  std::array<RiskCounts, 6> risks;     // collision, speed, direction, pedestrian, stop_sign, traffic_light
+  int64_t critiques = 0, well_formed = 0, parsed = 0;  // generated; parsed = risk line readable
+  double seconds = 0;
+  nlohmann::json to_json() const;
+  std::string to_text() const;
+};
+
+// Evaluates `indices` of `data` (ascending). `settings`: decoding options of the critic step
+// (mode is ignored: language; noise is not applied).
+Result<OpenLoopReport> evaluate_open_loop(model::Engine& engine, const criticdrive::SampleSource& data,
+                                          const std::vector<int64_t>& indices, bool critic,
+                                          const model::EngineSettings& settings);
+
+}  // namespace cvla::train

@@ -1,0 +1,133 @@
+// The learned agents and the train / eval commands through the real binary: `stage1` on a smoke
+// route with a freshly initialised small checkpoint, setup errors, `train` and `eval open-loop` on
+// synthetic samples. (The test binary does not build `criticvla`; build it first.)
+#include <gtest/gtest.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <string>
+
+#include "engine/agents.h"
+#include "engine/model/model_agent.h"
+
+namespace fs = std::filesystem;
+
+namespace {
+
+struct CliRun {
+  int code = -1;
+  std::string out, err;
+};
+
+CliRun run_cli(const std::string& args) {
+  static int n = 0;
+  std::string err_file =
+      (fs::temp_directory_path() / ("cvla-train-err-" + std::to_string(getpid()) + "-" + std::to_string(n++))).string();
+  std::string cmd = std::string(CVLA_BINARY) + " " + args + " 2>" + err_file;
+  CliRun r;
+  FILE* p = popen(cmd.c_str(), "r");
+  char buf[4096];
+  size_t k;
+  while ((k = fread(buf, 1, sizeof buf, p)) > 0) r.out.append(buf, k);
+  int st = pclose(p);
+  r.code = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
+  std::ifstream f(err_file);
+  r.err.assign(std::istreambuf_iterator<char>(f), {});
+  fs::remove(err_file);
+  return r;
+}
+
+const char* kSmall =
+    "--config image_height=32 --config image_width=64 --config conv_channels=8,16 --config d_model=32 "
+    "--config n_heads=2 --config d_ff=64 --config state_hidden=32 --config head_hidden=32 --config lora_rank=4 "
+    "--config lora_alpha=8 --config enc_hidden1=32 --config enc_hidden2=64 --config adaptor_hidden=32";
+
+std::string tmp(const std::string& name) {
+  return (fs::temp_directory_path() / ("cvla-train-" + name + "-" + std::to_string(getpid()))).string();
+}
+
+int lines(const std::string& s) { return static_cast<int>(std::count(s.begin(), s.end(), '\n')); }
+
+}  // namespace
+
+TEST(ModelAgents, RegisteredByTheHook) {
+  cvla::model::register_model_agents();
+  cvla::model::register_model_agents();  // idempotent
+  auto names = cvla::agent_names();
+  int stage1 = 0, critic = 0;
+  for (const auto& n : names) stage1 += n == "stage1", critic += n == "criticvla";
+  EXPECT_EQ(stage1, 1);
+  EXPECT_EQ(critic, 1);
+  auto a = cvla::make_agent("stage1");
+  ASSERT_TRUE(a) << a.message();
+  EXPECT_EQ((*a)->name(), "stage1");
+  EXPECT_FALSE(cvla::register_agent("cruise", [] { return std::unique_ptr<cvla::Agent>(); }));
+}
+
+TEST(ModelAgents, Stage1DrivesASmokeRouteWithAFreshCheckpoint) {
+  const std::string ck = tmp("init") + ".ckpt";
+  CliRun init = run_cli(std::string("train init --out ") + ck + " " + kSmall);
+  ASSERT_EQ(init.code, 0) << init.err;
+  CliRun r = run_cli("route run --suite smoke --route 0 --agent stage1 --seed 1 --set agent.model=" + ck +
+                     " --set sim.max_ticks=300 --json");
+  ASSERT_EQ(r.code, 0) << r.err;
+  auto j = nlohmann::json::parse(r.out);
+  EXPECT_EQ(j["criticvla"]["agent"], "stage1");
+  EXPECT_FALSE(j["criticvla"]["agent_stats"].contains("error")) << j["criticvla"]["agent_stats"].dump();
+  EXPECT_GT(j["criticvla"]["agent_stats"]["agent_steps"].get<int>(), 100);
+  // The same checkpoint, critic mode: an "init" checkpoint is accepted (untrained critic, smoke only).
+  CliRun c = run_cli("route run --suite smoke --route 0 --agent criticvla --seed 1 --set agent.model=" + ck +
+                     " --set agent.plan_every=4 --set sim.max_ticks=60 --json");
+  ASSERT_EQ(c.code, 0) << c.err;
+  fs::remove(ck);
+}
+
+TEST(ModelAgents, SetupErrorsAreOneLine) {
+  CliRun r = run_cli("route run --suite smoke --route 0 --agent stage1 --set agent.model=/nonexistent.ckpt");
+  EXPECT_EQ(r.code, 2);
+  EXPECT_EQ(lines(r.err), 1) << r.err;
+  EXPECT_NE(r.err.find("stage1: agent.model /nonexistent.ckpt: no such checkpoint file"), std::string::npos) << r.err;
+  CliRun m = run_cli("route run --suite smoke --route 0 --agent stage1 --set agent.model=x --set agent.mode=critic");
+  EXPECT_EQ(m.code, 2);
+  EXPECT_NE(m.err.find("agent.mode=critic is not allowed"), std::string::npos) << m.err;
+  CliRun u = run_cli("route run --suite smoke --route 0 --agent criticvla --set agent.bogus=1");
+  EXPECT_EQ(u.code, 2);
+  EXPECT_NE(u.err.find("criticvla: unknown setting agent.bogus"), std::string::npos) << u.err;
+}
+
+TEST(TrainCli, Stage1TrainsResumesAndEvalPrintsAllSections) {
+  const std::string dir = tmp("cli");
+  fs::remove_all(dir);
+  CliRun t = run_cli("train stage1 --data synthetic:36 --out " + dir + " --epochs 2 --batch 8 --stop-after-epoch 1 " +
+                     kSmall);
+  ASSERT_EQ(t.code, 0) << t.err;
+  EXPECT_NE(t.err.find("samples/s"), std::string::npos) << t.err;  // progress lines (not a TTY)
+  EXPECT_NE(t.err.find("ETA"), std::string::npos) << t.err;
+  CliRun r = run_cli("train stage1 --data synthetic:36 --out " + dir + " --epochs 2 --batch 8 --resume " + kSmall);
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_TRUE(fs::exists(dir + "/epoch_02.ckpt"));
+  CliRun s2 = run_cli("train stage2 --data synthetic:36 --init " + dir + "/last.ckpt --out " + dir +
+                      "/s2 --epochs 1 --batch 8 --mix base");
+  ASSERT_EQ(s2.code, 0) << s2.err;
+  CliRun e = run_cli("eval open-loop --data synthetic:36 --model " + dir + "/s2/last.ckpt");
+  ASSERT_EQ(e.code, 0) << e.err;
+  for (const char* s : {"waypoint L2", "gt ", "mgs ", "epas ", "precision", "well-formed critiques"})
+    EXPECT_NE(e.out.find(s), std::string::npos) << s << "\n" << e.out;
+  CliRun ej = run_cli("eval open-loop --data synthetic:36 --model " + dir + "/last.ckpt --json");
+  ASSERT_EQ(ej.code, 0) << ej.err;
+  auto j = nlohmann::json::parse(ej.out);
+  EXPECT_EQ(j["stage"], "stage1");
+  EXPECT_TRUE(j["waypoint_l2"]["mgs"].contains("stage1"));
+  // Bad flags: exit 2 and one line.
+  CliRun bad = run_cli("train stage2 --data synthetic:36 --init " + dir + "/last.ckpt --out " + dir + "/s3 --mix half");
+  EXPECT_EQ(bad.code, 2);
+  EXPECT_EQ(bad.err, "criticvla: --mix: expected base or full, got 'half'\n");
+  CliRun nodata = run_cli("train stage1 --data /nonexistent.h5 --out " + dir + "/x");
+  EXPECT_EQ(nodata.code, 2);
+  EXPECT_EQ(nodata.err, "criticvla: --data /nonexistent.h5: no such file\n");
+  fs::remove_all(dir);
+}

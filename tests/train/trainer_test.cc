@@ -1,0 +1,369 @@
+// The trainer: split, weighted sampling, tiny overfits of both stages, resume == uninterrupted,
+// Stage-2 leaves Stage-1 alone, the open-loop eval. Small architecture, one core, no timing asserts.
+#include <fmt/format.h>
+#include <gtest/gtest.h>
+#include <unistd.h>
+
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <map>
+#include <set>
+#include <sstream>
+
+#include "engine/criticdrive/critic.h"
+#include "engine/criticdrive/synthetic.h"
+#include "engine/model/engine.h"
+#include "engine/model/tokenizer.h"
+#include "engine/model/vla.h"
+#include "engine/train/critique_parse.h"
+#include "engine/train/data_split.h"
+#include "engine/train/eval.h"
+#include "engine/train/synthetic_samples.h"
+#include "engine/train/trainer.h"
+
+namespace cvla::train {
+namespace {
+
+namespace fs = std::filesystem;
+using criticdrive::MemorySampleSource;
+using criticdrive::TrainSample;
+
+// The small architecture of tests/model (seconds on one core).
+std::vector<std::string> small_config() {
+  return {"image_height=32", "image_width=64", "conv_channels=8,16", "d_model=32", "n_heads=2", "n_layers=2",
+          "d_ff=64", "state_hidden=32", "head_hidden=32", "lora_rank=4", "lora_alpha=8", "enc_hidden1=32",
+          "enc_hidden2=64", "adaptor_hidden=32"};
+}
+
+std::string fresh_dir(const std::string& name) {
+  std::string d = testing::TempDir() + "/cvla_train_" + name + "_" + std::to_string(::getpid());
+  fs::remove_all(d);
+  return d;
+}
+
+std::vector<TrainSample> samples(int n, int routes, bool all_kinds, uint64_t seed = 3) {
+  SyntheticSpec s;
+  s.samples = n, s.routes = routes, s.all_kinds = all_kinds, s.seed = seed;
+  s.width = 64, s.height = 32;
+  return synthetic_samples(s);
+}
+
+TrainOptions base_options(Stage stage, const std::string& dir) {
+  TrainOptions o;
+  o.stage = stage;
+  o.out_dir = dir;
+  o.config = stage == Stage::Stage1 ? small_config() : std::vector<std::string>{};
+  o.batch = 8;
+  o.lr = 3e-3;
+  o.seed = 5;
+  o.log_every = 0;
+  o.val_fraction = 0.0;
+  return o;
+}
+
+std::vector<nlohmann::json> read_log(const std::string& path) {
+  std::vector<nlohmann::json> out;
+  std::ifstream f(path);
+  std::string line;
+  while (std::getline(f, line))
+    if (!line.empty()) out.push_back(nlohmann::json::parse(line));
+  return out;
+}
+
+// Every tensor of two checkpoints, bitwise; `prefix` limits the comparison ("" = all).
+void expect_same_tensors(const std::string& a, const std::string& b, const std::string& prefix, bool equal) {
+  auto ea = model::Engine::load(a), eb = model::Engine::load(b);
+  ASSERT_TRUE(ea) << ea.message();
+  ASSERT_TRUE(eb) << eb.message();
+  auto pa = ea->impl().model->named_parameters(true), pb = eb->impl().model->named_parameters(true);
+  ASSERT_EQ(pa.size(), pb.size());
+  int compared = 0, same = 0;
+  for (const auto& p : pa) {
+    if (p.key().rfind(prefix, 0) != 0) continue;
+    ++compared;
+    same += torch::equal(p.value(), pb[p.key()]);
+    if (equal) {
+      EXPECT_TRUE(torch::equal(p.value(), pb[p.key()])) << p.key();
+    }
+  }
+  EXPECT_GT(compared, 0);
+  if (!equal) {
+    EXPECT_LT(same, compared) << "no tensor under '" << prefix << "' changed";
+  }
+}
+
+// ------------------------------------------------------------------------------------ split
+
+TEST(Split, NoRouteOnBothSidesDeterministicAndKindIndependent) {
+  auto s = samples(300, 60, true);
+  MemorySampleSource src(s);
+  auto a = split_by_route(src, 0.2, 7), b = split_by_route(src, 0.2, 7);
+  EXPECT_EQ(a.train, b.train);
+  EXPECT_EQ(a.val, b.val);
+  std::set<std::string> tr, va;
+  for (auto i : a.train) tr.insert(src.route_key(i));
+  for (auto i : a.val) va.insert(src.route_key(i));
+  for (const auto& r : va) EXPECT_EQ(tr.count(r), 0u) << r << " is on both sides";
+  EXPECT_EQ(a.train.size() + a.val.size(), s.size());
+  EXPECT_EQ(tr.size() + va.size(), 60u);
+  EXPECT_GT(va.size(), 3u);
+  EXPECT_LT(va.size(), 25u);
+  // The same routes are held out when only one kind is split (Stage-1 reads GT only).
+  auto gt = select_kinds(src, kStage1Shares, 0);
+  auto g = split_by_route(src, 0.2, 7, &gt);
+  for (auto i : g.val) EXPECT_EQ(va.count(src.route_key(i)), 1u);
+  for (auto i : g.train) EXPECT_EQ(tr.count(src.route_key(i)), 1u);
+  // Another seed, another split.
+  EXPECT_NE(split_by_route(src, 0.2, 8).val_routes, a.val_routes);
+  // Few routes: still one on each side.
+  MemorySampleSource two(samples(6, 2, false));
+  auto t = split_by_route(two, 0.1, 1);
+  EXPECT_EQ(t.val_routes.size(), 1u);
+  EXPECT_EQ(t.train_routes.size(), 1u);
+}
+
+TEST(Sampler, RespectsWeightsAndGroupSharesStatistically) {
+  std::vector<TrainSample> v;
+  const double w[4] = {1, 2, 4, 8};
+  for (int i = 0; i < 8; ++i) {
+    TrainSample s;
+    s.kind = i < 4 ? criticdrive::SampleKind::GT : criticdrive::SampleKind::MGS;
+    s.route_key = "r" + std::to_string(i);
+    s.weight = w[i % 4];
+    v.push_back(s);
+  }
+  MemorySampleSource src(v);
+  std::vector<int64_t> all = {0, 1, 2, 3, 4, 5, 6, 7};
+  auto sm = WeightedSampler::create(src, all, kBaseShares);
+  ASSERT_TRUE(sm) << sm.message();
+  const int64_t n = 200000;
+  auto d = sm->draw_epoch(11, 1, n);
+  ASSERT_EQ(static_cast<int64_t>(d.size()), n);
+  std::map<int64_t, int64_t> count;
+  for (auto i : d) ++count[i];
+  for (int i = 0; i < 8; ++i) {
+    double p = (i < 4 ? kBaseGtShare : 1 - kBaseGtShare) * w[i % 4] / 15.0;
+    double sd = std::sqrt(n * p * (1 - p));
+    EXPECT_NEAR(static_cast<double>(count[i]), n * p, 5 * sd) << "sample " << i;
+  }
+  // Same (seed, epoch) -> same draws; another epoch -> others.
+  EXPECT_EQ(sm->draw_epoch(11, 1, 100), std::vector<int64_t>(d.begin(), d.begin() + 100));
+  EXPECT_NE(sm->draw_epoch(11, 2, 100), std::vector<int64_t>(d.begin(), d.begin() + 100));
+  // A missing group drops out: Full mix without EPAS is the Base shares.
+  auto full = WeightedSampler::create(src, all, kFullShares);
+  ASSERT_TRUE(full);
+  EXPECT_NEAR(full->effective_shares()[0], kBaseGtShare, 1e-12);
+  EXPECT_EQ(full->effective_shares()[2], 0.0);
+  // Nothing usable: a clear error.
+  std::vector<int64_t> gt_only = {0, 1};
+  auto none = WeightedSampler::create(src, gt_only, {0.0, 1.0, 0.0});
+  ASSERT_FALSE(none);
+  EXPECT_EQ(none.message(), "no mgs samples with a positive weight to train on");
+}
+
+TEST(OneCycle, WarmsUpThenAnneals) {
+  const int64_t total = 1000;
+  EXPECT_NEAR(one_cycle_lr(0, total, 1e-3, 0.05), 1e-3 / 25, 1e-12);
+  EXPECT_NEAR(one_cycle_lr(49, total, 1e-3, 0.05), 1e-3, 1e-12);
+  EXPECT_LT(one_cycle_lr(25, total, 1e-3, 0.05), 1e-3);
+  EXPECT_GT(one_cycle_lr(25, total, 1e-3, 0.05), 1e-3 / 25);
+  EXPECT_NEAR(one_cycle_lr(999, total, 1e-3, 0.05), 1e-3 / 25 / 1e4, 1e-12);
+  for (int64_t s = 50; s < 999; ++s) EXPECT_LE(one_cycle_lr(s + 1, total, 1e-3, 0.05), one_cycle_lr(s, total, 1e-3, 0.05));
+}
+
+TEST(ParseCritique, ReadsTheAnnotatorsSixRisks) {
+  for (uint64_t seed = 0; seed < 50; ++seed) {
+    auto c = criticdrive::annotate(criticdrive::synthetic_frame(seed));
+    auto p = parse_critique(c.text);
+    ASSERT_TRUE(p) << p.message() << "\n" << c.text;
+    for (size_t i = 0; i < 6; ++i) EXPECT_EQ(p->risks[i], c.risks[i]) << c.text;
+    EXPECT_EQ(p->longitudinal, c.longitudinal);
+    EXPECT_EQ(p->lateral, c.lateral);
+  }
+  EXPECT_FALSE(parse_critique("risk: collision=True speed=Maybe"));
+  EXPECT_EQ(parse_critique("hello").message(), "critique: does not start with 'risk:'");
+}
+
+// ------------------------------------------------------------------------------------ training
+
+// Stage-1 (10 epochs x 30 steps of 8, lr 3e-3): the epoch's mean SmoothL1 (route + speed) falls
+// below 0.25 and below a fifth of the first epoch's. Stage-2 from that checkpoint (20 epochs x 30
+// steps, lr 1e-2, Full mix): critique CE below 0.3, refined SmoothL1 below the first epoch's, every
+// Stage-1 tensor bitwise unchanged, critic tensors changed. Then the open-loop eval of the result.
+TEST(Trainer, TinyOverfitStage1ThenStage2LeavesStage1Alone) {
+  MemorySampleSource src(samples(24, 6, true));
+  const std::string d1 = fresh_dir("of1"), d2 = fresh_dir("of2");
+  TrainOptions o = base_options(Stage::Stage1, d1);
+  o.epochs = 10;
+  o.epoch_samples = 240;
+  o.augment.enabled = false;
+  auto r1 = run_training(o, src, {{"path", "memory"}}, nullptr);
+  ASSERT_TRUE(r1) << r1.message();
+  ASSERT_EQ(r1->epochs.size(), 10u);
+  const double first = r1->epochs.front().loss, last = r1->epochs.back().loss;
+  std::printf("stage1 overfit: epoch loss %.4f -> %.4f\n", first, last);
+  EXPECT_LT(last, 0.25);
+  EXPECT_LT(last, first / 5);
+  for (int e = 1; e <= 10; ++e) EXPECT_TRUE(fs::exists(fmt::format("{}/epoch_{:02d}.ckpt", d1, e)));
+  EXPECT_TRUE(fs::exists(d1 + "/last.ckpt"));
+  auto log = read_log(d1 + "/train_log.jsonl");
+  ASSERT_EQ(log.size(), 10u);
+  EXPECT_EQ(log[9]["epoch"], 10);
+  EXPECT_TRUE(log[9]["train"].contains("route"));
+  model::CheckpointMeta meta;
+  ASSERT_TRUE(model::Engine::load(d1 + "/last.ckpt", nullptr, &meta));
+  EXPECT_EQ(meta.stage, "stage1");
+  EXPECT_EQ(meta.manifest["dataset"]["path"], "memory");
+  EXPECT_EQ(meta.manifest["samples"]["used"]["gt"], 8);  // GT only: every third sample
+  EXPECT_EQ(meta.metrics["epoch"], 10);
+
+  TrainOptions o2 = base_options(Stage::Stage2, d2);
+  o2.init = d1 + "/last.ckpt";
+  o2.mix = Mix::Full;
+  o2.epochs = 20;
+  o2.epoch_samples = 240;
+  o2.lr = 1e-2;
+  o2.augment.enabled = false;
+  o2.val_fraction = 0.0;
+  auto r2 = run_training(o2, src, {{"path", "memory"}}, nullptr);
+  ASSERT_TRUE(r2) << r2.message();
+  const auto& f2 = r2->epochs.front();
+  const auto& l2 = r2->epochs.back();
+  std::printf("stage2 overfit: CE %.4f -> %.4f, route %.4f -> %.4f, speed %.4f -> %.4f\n", f2.lang, l2.lang, f2.route,
+              l2.route, f2.speed, l2.speed);
+  EXPECT_LT(l2.lang, 0.3);
+  EXPECT_LT(l2.route + l2.speed, f2.route + f2.speed);
+  expect_same_tensors(o2.init, d2 + "/last.ckpt", "s1.", true);
+  expect_same_tensors(o2.init, d2 + "/last.ckpt", "critic.", false);
+
+  // Teacher-forced token accuracy on the training set itself (validate() on train indices).
+  TrainOptions o3 = o2;
+  o3.out_dir = fresh_dir("of3");
+  o3.init = d2 + "/last.ckpt";
+  o3.epochs = 1;
+  o3.epoch_samples = 1;
+  o3.lr = 1e-9;
+  o3.val_fraction = 0.34;  // some routes held out: validation over them
+  auto r3 = run_training(o3, src, {{"path", "memory"}}, nullptr);
+  ASSERT_TRUE(r3) << r3.message();
+  std::printf("stage2 val: %s\n", r3->epochs.back().val.dump().c_str());
+  EXPECT_GT(r3->epochs.back().val.value("samples", 0), 0);
+  EXPECT_TRUE(r3->epochs.back().val.contains("critique_token_acc"));
+
+  // Open-loop eval of the Stage-2 checkpoint on all samples: every section is there.
+  auto eng = model::Engine::load(d2 + "/last.ckpt");
+  ASSERT_TRUE(eng);
+  std::vector<int64_t> idx;
+  for (int64_t i = 0; i < src.size(); ++i) idx.push_back(i);
+  auto rep = evaluate_open_loop(*eng, src, idx, true, model::EngineSettings{});
+  ASSERT_TRUE(rep) << rep.message();
+  rep->model_stage = "stage2";
+  std::string text = rep->to_text();
+  std::printf("%s", text.c_str());
+  for (const char* s : {"gt ", "mgs ", "epas ", "all ", "stage1 A0 route", "refined route", "precision", "recall",
+                        "collision", "traffic_light", "well-formed critiques: 24 / 24"})
+    EXPECT_NE(text.find(s), std::string::npos) << s;
+  EXPECT_EQ(rep->kinds[0].n, 8);
+  EXPECT_EQ(rep->kinds[3].n, 24);
+  EXPECT_EQ(rep->kinds[0].input.route, 0.0);  // GT: A0 = A*
+  EXPECT_LT(rep->kinds[3].refined.route, rep->kinds[3].input.route);
+  auto j = rep->to_json();
+  EXPECT_TRUE(j["risks"].contains("stop_sign"));
+  EXPECT_EQ(j["critiques"]["generated"], 24);
+  fs::remove_all(d1), fs::remove_all(d2), fs::remove_all(o3.out_dir);
+}
+
+// Interrupted after epoch 1 of 3 and resumed == 3 epochs in one go: every tensor bitwise, the log.
+TEST(Trainer, ResumeEqualsUninterrupted) {
+  MemorySampleSource src(samples(30, 6, true));
+  for (Stage stage : {Stage::Stage1, Stage::Stage2}) {
+    const std::string a = fresh_dir(std::string("ra") + to_string(stage)), b = fresh_dir(std::string("rb") + to_string(stage));
+    std::string init;
+    if (stage == Stage::Stage2) {
+      init = fresh_dir("rinit") + ".ckpt";
+      auto cfg = model::ModelConfig{};
+      for (const auto& kv : small_config()) ASSERT_TRUE(cfg.set(kv.substr(0, kv.find('=')), kv.substr(kv.find('=') + 1)));
+      auto e = model::Engine::create(cfg, 9);
+      ASSERT_TRUE(e);
+      model::CheckpointMeta m;
+      m.stage = "stage1";
+      ASSERT_TRUE(e->save(init, m));
+    }
+    auto opts = [&](const std::string& dir) {
+      TrainOptions o = base_options(stage, dir);
+      o.init = init;
+      o.epochs = 3;
+      o.epoch_samples = 40;
+      o.val_fraction = 0.2;
+      return o;  // augmentation on: its streams must resume too
+    };
+    TrainOptions oa = opts(a);
+    ASSERT_TRUE(run_training(oa, src, {}, nullptr));
+    TrainOptions ob = opts(b);
+    ob.stop_after_epoch = 1;
+    auto first = run_training(ob, src, {}, nullptr);
+    ASSERT_TRUE(first) << first.message();
+    EXPECT_EQ(first->last_epoch, 1);
+    EXPECT_FALSE(fs::exists(b + "/epoch_02.ckpt"));
+    ob.stop_after_epoch = 0;
+    ob.resume = true;
+    auto rest = run_training(ob, src, {}, nullptr);
+    ASSERT_TRUE(rest) << rest.message();
+    EXPECT_EQ(rest->first_epoch, 2);
+    EXPECT_EQ(rest->last_epoch, 3);
+    expect_same_tensors(a + "/last.ckpt", b + "/last.ckpt", "", true);
+    auto la = read_log(a + "/train_log.jsonl"), lb = read_log(b + "/train_log.jsonl");
+    ASSERT_EQ(la.size(), 3u);
+    ASSERT_EQ(lb.size(), 3u);
+    for (size_t i = 0; i < 3; ++i) {
+      EXPECT_EQ(la[i]["train"], lb[i]["train"]) << to_string(stage) << " epoch " << i + 1;
+      EXPECT_EQ(la[i]["val"], lb[i]["val"]) << to_string(stage) << " epoch " << i + 1;
+    }
+    // Resuming a finished run does nothing.
+    auto again = run_training(ob, src, {}, nullptr);
+    ASSERT_TRUE(again);
+    EXPECT_TRUE(again->epochs.empty());
+    fs::remove_all(a), fs::remove_all(b);
+    if (!init.empty()) fs::remove(init);
+  }
+}
+
+TEST(Trainer, ClearErrors) {
+  MemorySampleSource src(samples(12, 3, true));
+  const std::string d = fresh_dir("err");
+  TrainOptions o = base_options(Stage::Stage1, d);
+  o.epochs = 2;
+  o.stop_after_epoch = 1;
+  ASSERT_TRUE(run_training(o, src, {}, nullptr));
+  // A second run into the same directory.
+  o.stop_after_epoch = 0;
+  auto again = run_training(o, src, {}, nullptr);
+  ASSERT_FALSE(again);
+  EXPECT_NE(again.message().find("already holds a training run"), std::string::npos) << again.message();
+  // Resume with an option that changes the result.
+  o.resume = true;
+  o.batch = 4;
+  auto changed = run_training(o, src, {}, nullptr);
+  ASSERT_FALSE(changed);
+  EXPECT_EQ(changed.message(), "--resume: " + d + " was trained with batch 8, not 4");
+  // Resume where there is nothing.
+  TrainOptions n = base_options(Stage::Stage1, fresh_dir("none"));
+  n.resume = true;
+  auto nothing = run_training(n, src, {}, nullptr);
+  ASSERT_FALSE(nothing);
+  EXPECT_NE(nothing.message().find("nothing to resume"), std::string::npos) << nothing.message();
+  // Stage-2 needs --init; Stage-1 needs GT samples; a critique the model cannot take.
+  TrainOptions s2 = base_options(Stage::Stage2, fresh_dir("s2"));
+  EXPECT_EQ(run_training(s2, src, {}, nullptr).message(), "stage2: --init STAGE1_CKPT is required");
+  auto v = samples(6, 2, true);
+  for (auto& s : v) s.kind = criticdrive::SampleKind::EPAS;
+  MemorySampleSource epas(v);
+  EXPECT_EQ(run_training(base_options(Stage::Stage1, fresh_dir("nogt")), epas, {}, nullptr).message(),
+            "the data has no GT (expert) samples for stage1");
+  fs::remove_all(d);
+}
+
+}  // namespace
+}  // namespace cvla::train
