@@ -225,7 +225,7 @@ void add_campaign_commands(CLI::App& app) {
   {  // add_bench_commands ran first (main.cc)
     auto* bench = app.get_subcommand("bench");
     struct BenchOpts {
-      int jobs = 20000, workers = 2, real_routes = 26;
+      int jobs = 20000, workers = 2, real_routes = 16;
       bool json = false;
     };
     auto bo = std::make_shared<BenchOpts>();
@@ -233,8 +233,9 @@ void add_campaign_commands(CLI::App& app) {
         "orchestration", "Jobs/s dispatched with no-op jobs, and the speed-up of a real route campaign on N workers over 1");
     b->add_option("--jobs", bo->jobs, "No-op jobs to dispatch")->check(CLI::Range(100, 1000000));
     b->add_option("--workers", bo->workers, "Local workers for both measurements")->check(CLI::Range(2, 64));
-    b->add_option("--real-routes", bo->real_routes, "Smoke routes in the real campaign (0: skip it)")
-        ->check(CLI::Range(0, 26));
+    b->add_option("--real-routes", bo->real_routes,
+                  "b2d220 routes 0..N-1 driven by the expert in the real campaign (default 16; 0: skip it)")
+        ->check(CLI::Range(0, 220));
     b->add_flag("--json", bo->json, "One JSON object");
     b->callback([bo] {
       std::string dir = (fs::temp_directory_path() / fmt::format("criticvla-bench-orch-{}", getpid())).string();
@@ -259,8 +260,8 @@ void add_campaign_commands(CLI::App& app) {
       if (bo->real_routes > 0) {
         std::string routes;
         for (int i = 0; i < bo->real_routes; ++i) routes += (i ? ", " : "") + std::to_string(i);
-        std::string toml = "name = \"bench_real\"\nsuite = \"smoke\"\nroutes = [" + routes +
-                           "]\nseeds = [0]\nagent = \"cruise\"\n";
+        std::string toml = "name = \"bench_real\"\nsuite = \"b2d220\"\nroutes = [" + routes +
+                           "]\nseeds = [0]\nagent = \"expert\"\n";
         auto one = bench_campaign(toml, 1, dir, "real1");
         if (one.exit_code != 0) return fail(kExitFailed, "bench orchestration: real campaign on 1 worker: " + one.message);
         auto many = bench_campaign(toml, bo->workers, dir, "realN");
@@ -279,7 +280,7 @@ void add_campaign_commands(CLI::App& app) {
       std::cout << fmt::format("no-op jobs: {} jobs on {} workers in {:.2f} s = {:.0f} jobs/s (target >= 5000)\n",
                                noop.stored, bo->workers, noop.loop_s, noop_rate);
       if (j.contains("real"))
-        std::cout << fmt::format("real campaign ({} smoke routes, cruise): 1 worker {:.2f} s, {} workers {:.2f} s, "
+        std::cout << fmt::format("real campaign ({} b2d220 routes, expert): 1 worker {:.2f} s, {} workers {:.2f} s, "
                                  "speed-up {:.2f}x (target >= 1.8x)\n",
                                  j["real"]["jobs"].get<int>(), j["real"]["seconds_1_worker"].get<double>(), bo->workers,
                                  j["real"]["seconds_n_workers"].get<double>(), j["real"]["speedup"].get<double>());

@@ -6,6 +6,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include "tests/cli_run.h"
 #include <nlohmann/json.hpp>
 #include <string>
 
@@ -13,27 +14,8 @@ namespace fs = std::filesystem;
 
 namespace {
 
-struct CliRun {
-  int code = -1;
-  std::string out, err;
-};
-
-CliRun run_cli(const std::string& args) {
-  static int n = 0;
-  std::string err_file = (fs::temp_directory_path() / ("cvla-cli-err-" + std::to_string(getpid()) + "-" + std::to_string(n++))).string();
-  std::string cmd = std::string(CVLA_BINARY) + " " + args + " 2>" + err_file;
-  CliRun r;
-  FILE* p = popen(cmd.c_str(), "r");
-  char buf[4096];
-  size_t k;
-  while ((k = fread(buf, 1, sizeof buf, p)) > 0) r.out.append(buf, k);
-  int st = pclose(p);
-  r.code = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
-  std::ifstream f(err_file);
-  r.err.assign(std::istreambuf_iterator<char>(f), {});
-  fs::remove(err_file);
-  return r;
-}
+using cvla::testing::CliRun;
+using cvla::testing::run_cli;
 
 nlohmann::json strip_wall(nlohmann::json j) {
   j["meta"].erase("duration_system");

@@ -11,16 +11,14 @@
 #include <nlohmann/json.hpp>
 #include <sstream>
 #include <string>
+#include "tests/cli_run.h"
 
 namespace fs = std::filesystem;
 using json = nlohmann::json;
 
 namespace {
 
-struct CliRun {
-  int code = -1;
-  std::string out, err;
-};
+using cvla::testing::CliRun;
 
 std::string temp_path(const std::string& name) {
   static int n = 0;
@@ -40,20 +38,7 @@ std::string read_file(const std::string& path) {
 }
 
 CliRun run(const std::string& args, const std::string& stdin_text = "") {
-  std::string in = temp_path("in"), err = temp_path("err");
-  write_file(in, stdin_text);
-  std::string cmd = std::string(CVLA_BINARY) + " " + args + " <" + in + " 2>" + err;
-  CliRun r;
-  FILE* p = popen(cmd.c_str(), "r");
-  char buf[4096];
-  size_t k;
-  while ((k = fread(buf, 1, sizeof buf, p)) > 0) r.out.append(buf, k);
-  int st = pclose(p);
-  r.code = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
-  r.err = read_file(err);
-  fs::remove(in);
-  fs::remove(err);
-  return r;
+  return cvla::testing::run_cli(args, stdin_text);
 }
 
 json points(int n, double step) {

@@ -9,33 +9,14 @@
 #include <nlohmann/json.hpp>
 #include <sstream>
 #include <string>
+#include "tests/cli_run.h"
 
 namespace fs = std::filesystem;
 
 namespace {
 
-struct CliResult {
-  int code = -1;
-  std::string out, err;
-};
-
-CliResult cli(const std::string& args) {
-  static int n = 0;
-  std::string err_file =
-      (fs::temp_directory_path() / ("cvla-scli-err-" + std::to_string(getpid()) + "-" + std::to_string(n++))).string();
-  std::string cmd = std::string(CVLA_BINARY) + " " + args + " 2>" + err_file;
-  CliResult r;
-  FILE* p = popen(cmd.c_str(), "r");
-  char buf[4096];
-  size_t k;
-  while ((k = fread(buf, 1, sizeof buf, p)) > 0) r.out.append(buf, k);
-  int st = pclose(p);
-  r.code = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
-  std::ifstream f(err_file);
-  r.err.assign(std::istreambuf_iterator<char>(f), {});
-  fs::remove(err_file);
-  return r;
-}
+using CliResult = cvla::testing::CliRun;
+CliResult cli(const std::string& args) { return cvla::testing::run_cli(args); }
 
 std::string read(const fs::path& p) {
   std::ifstream f(p);

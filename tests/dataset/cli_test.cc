@@ -8,6 +8,7 @@
 #include <nlohmann/json.hpp>
 
 #include "engine/dataset/shard.h"
+#include "tests/cli_run.h"
 #include "tests/dataset/dataset_test_util.h"
 
 using namespace cvla;
@@ -16,26 +17,8 @@ using namespace cvla::dataset::testing;
 
 namespace {
 
-struct CliRun {
-  int code = -1;
-  std::string out, err;
-};
-
-CliRun run(const std::string& args) {
-  std::string err = fs::temp_directory_path() / ("cvla-dataset-cli-err-" + std::to_string(::getpid()));
-  std::string cmd = std::string(CVLA_BINARY) + " " + args + " 2>" + err;
-  CliRun r;
-  FILE* p = popen(cmd.c_str(), "r");
-  char buf[4096];
-  size_t k;
-  while ((k = fread(buf, 1, sizeof buf, p)) > 0) r.out.append(buf, k);
-  int st = pclose(p);
-  r.code = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
-  std::ifstream f(err);
-  r.err = std::string(std::istreambuf_iterator<char>(f), {});
-  fs::remove(err);
-  return r;
-}
+using cvla::testing::CliRun;
+CliRun run(const std::string& args) { return cvla::testing::run_cli(args); }
 
 void expect_bad(const CliRun& r, const std::string& needle) {
   EXPECT_EQ(r.code, 2) << r.err;

@@ -13,33 +13,14 @@
 
 #include "engine/agents.h"
 #include "engine/model/model_agent.h"
+#include "tests/cli_run.h"
 
 namespace fs = std::filesystem;
 
 namespace {
 
-struct CliRun {
-  int code = -1;
-  std::string out, err;
-};
-
-CliRun run_cli(const std::string& args) {
-  static int n = 0;
-  std::string err_file =
-      (fs::temp_directory_path() / ("cvla-train-err-" + std::to_string(getpid()) + "-" + std::to_string(n++))).string();
-  std::string cmd = std::string(CVLA_BINARY) + " " + args + " 2>" + err_file;
-  CliRun r;
-  FILE* p = popen(cmd.c_str(), "r");
-  char buf[4096];
-  size_t k;
-  while ((k = fread(buf, 1, sizeof buf, p)) > 0) r.out.append(buf, k);
-  int st = pclose(p);
-  r.code = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
-  std::ifstream f(err_file);
-  r.err.assign(std::istreambuf_iterator<char>(f), {});
-  fs::remove(err_file);
-  return r;
-}
+using cvla::testing::CliRun;
+using cvla::testing::run_cli;
 
 const char* kSmall =
     "--config image_height=32 --config image_width=64 --config conv_channels=8,16 --config d_model=32 "
