@@ -2,6 +2,7 @@
 // a control (and optionally the plan and critique behind it) out.
 #pragma once
 #include <map>
+#include <nlohmann/json.hpp>
 #include <memory>
 #include <optional>
 #include <string>
@@ -36,6 +37,9 @@ class Agent {
   virtual bool wants_privileged() const { return false; }
   // Steps between two calls at 20 Hz ticks (2 = 10 Hz); the last control is held in between.
   virtual int tick_interval() const { return 1; }
+  // What the agent counted over the route (e.g. critiques written, risks flagged), merged into the
+  // record's agent_stats at the end. Counts only, no timings: a record stays deterministic.
+  virtual nlohmann::json stats() const { return nlohmann::json::object(); }
 };
 
 }  // namespace cvla

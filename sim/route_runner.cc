@@ -173,6 +173,8 @@ RouteRecord run_route(const WorldSetup& setup, const RouteMeta& meta, Agent& age
   rec.ticks = std::min(world.tick(), opt.max_ticks);
   rec.duration_game = world.time();
   rec.comfort = comfort_route_score(samples);
+  const nlohmann::json agent_counts = agent.stats();  // (items() of a temporary would dangle)
+  for (const auto& [k, v] : agent_counts.items()) rec.agent_stats[k] = v;
   rec.agent_stats["agent_steps"] = agent_steps;
   if (!error.empty()) rec.agent_stats["error"] = error;
   rec.duration_system = wall();

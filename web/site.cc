@@ -306,6 +306,16 @@ H route_page(const RunInfo& run, const CampaignInfo& c, const StoredResult& r,
   row("Infractions", std::to_string(f.num_infractions));
   row("Route length (m)", num(f.route_length, 1));
   row("Game time (s)", num(f.duration_game, 1));
+  if (r.record.contains("criticvla") && r.record["criticvla"].is_object() &&
+      r.record["criticvla"].contains("agent_stats") && r.record["criticvla"]["agent_stats"].is_object())
+    for (const auto& [k, v] : r.record["criticvla"]["agent_stats"].items()) {
+      std::string text;
+      if (v.is_object())
+        for (const auto& [k2, v2] : v.items()) text += (text.empty() ? "" : ", ") + k2 + " " + (v2.is_string() ? v2.get<std::string>() : v2.dump());
+      else
+        text = v.is_string() ? v.get<std::string>() : v.dump();
+      row("Agent: " + k, text);
+    }
   b += "</tbody></table></div>";
   nlohmann::json events = nlohmann::json::array();
   if (r.record.contains("criticvla") && r.record["criticvla"].is_object() &&

@@ -6,6 +6,7 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstdlib>
 #include <filesystem>
@@ -124,6 +125,7 @@ class ModelAgent : public Agent {
         return Status::error(name() + ": no front camera image in the sensor frame (is sim.camera off?)");
       auto r = engine_->infer(frame, settings_);
       if (!r) return Status::error(name() + ": " + r.message());
+      count(*r);
       last_ = std::move(*r);
       plan_pose_ = now;
     }
@@ -144,7 +146,35 @@ class ModelAgent : public Agent {
     return out;
   }
 
+  nlohmann::json stats() const override {
+    nlohmann::json j = {{"engine_calls", engine_calls_}};
+    if (settings_.mode == CriticMode::None) return j;
+    j["critiques"] = critiques_;
+    j["well_formed_critiques"] = well_formed_;
+    j["critique_tokens"] = critique_tokens_;
+    nlohmann::json risks = nlohmann::json::object();
+    for (size_t i = 0; i < kRiskNames.size(); ++i) risks[kRiskNames[i]] = risk_counts_[i];
+    j["risks_flagged"] = risks;  // per risk: critiques that flagged it
+    return j;
+  }
+
  private:
+  static constexpr std::array<const char*, 6> kRiskNames = {"collision",  "speed",     "direction",
+                                                             "pedestrian", "stop_sign", "traffic_light"};
+  // Counts one engine call: its critiques and the risks they flag ("<risk>=True" in the text).
+  void count(const EngineOutput& o) {
+    ++engine_calls_;
+    critique_tokens_ += o.text_tokens;
+    for (size_t c = 0; c < o.critiques.size(); ++c) {
+      if (o.critiques[c].empty()) continue;
+      ++critiques_;
+      well_formed_ += c < o.well_formed.size() && o.well_formed[c];
+      for (size_t i = 0; i < kRiskNames.size(); ++i)
+        risk_counts_[i] += o.critiques[c].find(std::string(kRiskNames[i]) + "=True") != std::string::npos;
+    }
+  }
+  int64_t engine_calls_ = 0, critiques_ = 0, well_formed_ = 0, critique_tokens_ = 0;
+  std::array<int64_t, 6> risk_counts_{};
   bool critic_agent_;
   EngineSettings settings_;
   int plan_every_ = 2;

@@ -64,6 +64,14 @@ TEST(ModelAgents, Stage1DrivesASmokeRouteWithAFreshCheckpoint) {
   CliRun c = run_cli("route run --suite smoke --route 0 --agent criticvla --seed 1 --set agent.model=" + ck +
                      " --set agent.plan_every=4 --set sim.max_ticks=60 --json");
   ASSERT_EQ(c.code, 0) << c.err;
+  auto cj = nlohmann::json::parse(c.out);
+  const auto& st = cj["criticvla"]["agent_stats"];
+  EXPECT_EQ(st["engine_calls"].get<int>(), (st["agent_steps"].get<int>() + 3) / 4) << st.dump();
+  EXPECT_GT(st["critiques"].get<int>(), 0) << st.dump();
+  EXPECT_LE(st["critiques"].get<int>(), st["engine_calls"].get<int>()) << "one refinement step: a critique per call";
+  EXPECT_LE(st["well_formed_critiques"].get<int>(), st["critiques"].get<int>());
+  EXPECT_EQ(st["risks_flagged"].size(), 6u) << st.dump();
+  EXPECT_FALSE(j["criticvla"]["agent_stats"].contains("critiques")) << "stage1 writes no critique";
   fs::remove(ck);
 }
 

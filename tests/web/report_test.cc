@@ -62,6 +62,8 @@ nlohmann::json collision_record(int route, double rc) {
                                       {"value", 0.0},
                                       {"source", 0},
                                       {"message", j["infractions"]["collisions_vehicle"][0]}});
+  j["criticvla"]["agent_stats"] = {{"critiques", 7}, {"risks_flagged", {{"speed", 3}, {"collision", 1}}},
+                                   {"note", "<b>x</b>"}};
   return j;
 }
 
@@ -146,6 +148,10 @@ TEST(Report, WritesTablesChartAndRoutePages) {
   EXPECT_NE(route.find("Failed - TickRuntime"), std::string::npos);
   EXPECT_NE(route.find("id=\"timeline\""), std::string::npos);
   EXPECT_NE(route.find("12.50 s: collisions_vehicle"), std::string::npos);
+  EXPECT_NE(route.find("<th>Agent: critiques</th><td>7</td>"), std::string::npos) << "agent statistics";
+  EXPECT_NE(route.find("collision 1, speed 3"), std::string::npos);
+  EXPECT_NE(route.find("&lt;b&gt;x&lt;/b&gt;"), std::string::npos);
+  EXPECT_EQ(route.find("<b>x</b>"), std::string::npos);
   EXPECT_TRUE(fs::exists(out + "/nightly.html"));
 }
 
