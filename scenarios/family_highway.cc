@@ -16,13 +16,7 @@ using namespace jx;
 
 ScenarioType make_type(const std::string& name, const std::string& tmpl, std::vector<ParamSpec> params,
                        std::function<Result<RouteDefinition>(const ScenarioParams&)> build) {
-  ScenarioType t;
-  t.name = name;
-  t.family = "G";
-  t.template_name = tmpl;
-  t.params = std::move(params);
-  t.build = std::move(build);
-  return t;
+  return ScenarioType{name, "G", tmpl, std::move(params), std::move(build)};
 }
 
 std::vector<ParamSpec> operator+(std::vector<ParamSpec> a, const std::vector<ParamSpec>& b) {

@@ -238,13 +238,7 @@ Result<RouteDefinition> build_pedestrian_crossing(const ScenarioParams& p) {
 
 ScenarioType make_type(const std::string& name, const std::string& tmpl, std::vector<ParamSpec> params,
                        std::function<Result<RouteDefinition>(const ScenarioParams&)> build) {
-  ScenarioType t;
-  t.name = name;
-  t.family = "E";
-  t.template_name = tmpl;
-  t.params = std::move(params);
-  t.build = std::move(build);
-  return t;
+  return ScenarioType{name, "E", tmpl, std::move(params), std::move(build)};
 }
 
 }  // namespace

@@ -16,13 +16,7 @@ using namespace jx;
 
 ScenarioType make_type(const std::string& name, const std::string& tmpl, std::vector<ParamSpec> params,
                        std::function<Result<RouteDefinition>(const ScenarioParams&)> build) {
-  ScenarioType t;
-  t.name = name;
-  t.family = "F";
-  t.template_name = tmpl;
-  t.params = std::move(params);
-  t.build = std::move(build);
-  return t;
+  return ScenarioType{name, "F", tmpl, std::move(params), std::move(build)};
 }
 
 std::vector<ParamSpec> flow_param_specs(double v_lo, double v_hi, double f_lo, double f_hi, double t_lo, double t_hi) {

@@ -19,6 +19,7 @@
 #include "sim/road_network.h"
 #include "sim/route_runner.h"
 #include "sim/world.h"
+#include "tests/scenarios/scripted_drive.h"
 
 using namespace cvla;
 
@@ -40,32 +41,9 @@ RouteDefinition build(const std::string& type, int variant, uint64_t seed = 0) {
   return r.is_ok() ? *r : RouteDefinition{};
 }
 
-struct Outcome {
-  RouteRecord rec;
-  jx::ScenarioLog log;
-  std::map<std::string, double> marks;
-};
-
-using Watch = std::function<void(const World&, const jx::ScenarioLog&, std::map<std::string, double>&)>;
-
-Outcome drive(const RouteDefinition& d, const Watch& watch = {}) {
-  Outcome o;
-  CruiseAgent agent;
-  RunOptions opt;
-  opt.agent = "cruise";
-  opt.settings = d.default_settings;
-  opt.render_camera = false;
-  opt.cache_dir = default_cache_dir();
-  std::unique_ptr<ScenarioHooks> hooks = d.make_hooks ? d.make_hooks() : nullptr;
-  jx::ScriptedScenario* sc = jx::scripted_scenario(hooks.get());
-  static const jx::ScenarioLog kEmpty;
-  opt.on_tick = [&](const World& w, const SensorFrame&, const AgentOutput*) {
-    if (watch) watch(w, sc ? sc->log() : kEmpty, o.marks);
-  };
-  o.rec = run_route(d.setup, d.meta, agent, hooks.get(), opt);
-  if (sc) o.log = sc->log();
-  return o;
-}
+using cvla::testing::drive;
+using cvla::testing::Outcome;
+using cvla::testing::Watch;
 
 std::string lane_of(const std::string& vehicle) {
   try {
