@@ -22,7 +22,7 @@ void add_eval_commands(CLI::App& app) {
   auto* ev = app.add_subcommand("eval", "Evaluate checkpoints");
   ev->require_subcommand(1);
   struct Opts {
-    std::string data, model, split = "val", decode = "constrained";
+    std::string data, model, split = "val", decode = "constrained", gate = "off";
     int64_t max_samples = 0;
     double val_fraction = -1;
     int64_t seed = -1;
@@ -37,14 +37,15 @@ void add_eval_commands(CLI::App& app) {
   ol->add_option("--max-samples", o->max_samples, "Evaluate at most this many samples, evenly spaced (0: all)")
       ->check(CLI::Range(int64_t{0}, int64_t{1} << 40));
   ol->add_option("--decode", o->decode, "Critique decoding: constrained (default) or free");
+  ol->add_option("--gate", o->gate, "off (default) or risk: keep A0 when the critique flags no risk");
   ol->add_option("--val-fraction", o->val_fraction, "Override the checkpoint's split fraction")->check(CLI::Range(0.0, 0.95));
   ol->add_option("--seed", o->seed, "Override the checkpoint's split seed")->check(CLI::Range(int64_t{0}, INT64_MAX));
   ol->add_flag("--json", o->json, "Print the report as JSON");
   ol->callback([o] {
     if (o->split != "val" && o->split != "train" && o->split != "all")
       return fail(kExitBadInput, "--split: expected val, train or all, got '" + o->split + "'");
-    auto settings = model::EngineSettings::from_map({{"decode", o->decode}});
-    if (!settings) return fail(kExitBadInput, "--decode: " + settings.message());
+    auto settings = model::EngineSettings::from_map({{"decode", o->decode}, {"gate", o->gate}});
+    if (!settings) return fail(kExitBadInput, "--decode/--gate: " + settings.message());
     std::error_code ec;
     if (!std::filesystem::is_regular_file(o->model, ec)) return fail(kExitBadInput, "--model " + o->model + ": no such file");
     model::CheckpointMeta meta;

@@ -235,6 +235,10 @@ Result<EngineSettings> EngineSettings::from_map(const std::map<std::string, std:
         if (v == "true" || v == "1") s.kv_cache = true;
         else if (v == "false" || v == "0") s.kv_cache = false;
         else return bad(k, v, "true or false");
+      } else if (k == "gate") {
+        if (v == "off") s.gate_on_risk = false;
+        else if (v == "risk") s.gate_on_risk = true;
+        else return bad(k, v, "off or risk");
       } else if (k == "max_text") {
         s.max_text_tokens = std::stoi(v, &used);
         if (used != v.size() || s.max_text_tokens < 1) return bad(k, v, "a positive integer");

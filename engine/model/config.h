@@ -80,9 +80,12 @@ struct EngineSettings {
   bool constrained = true;  // template tokens forced, decisions masked to the grammar's choices
   bool kv_cache = true;     // false: recompute the whole sequence for every token (for tests)
   int max_text_tokens = 0;  // 0: the config's
+  // Refine only what the critic criticises: when the generated critique flags none of the six
+  // risks, A1 = A0 (the refinement queries are not run). Off by default (the paper always refines).
+  bool gate_on_risk = false;
 
   // From agent/campaign settings: mode=stage1|critic|implicit, steps=K, noise=SIGMA,
-  // noise_seed=N, decode=constrained|free, kv_cache=true|false, max_text=N. Unknown keys are
+  // noise_seed=N, decode=constrained|free, kv_cache=true|false, max_text=N, gate=off|risk. Unknown keys are
   // left alone (the agent has its own); bad values -> one-line error.
   static Result<EngineSettings> from_map(const std::map<std::string, std::string>& kv);
 };

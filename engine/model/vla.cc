@@ -613,14 +613,16 @@ PlanBatch Engine::Impl::critic_step(const Tensor& ctx, const PlanBatch& a0, cons
       if (decide(nullptr) == Tokenizer::kEos) break;
     }
   }
-  Tensor h = run(true);
-  PlanBatch out = m.refine_from(m.final_norm(h.narrow(1, h.size(1) - na, na)), a0);
   std::vector<int> text_ids(ids.begin() + 1, ids.end() - 1);
-  if (critique) *critique = Tokenizer::get().decode(text_ids);
+  std::string text = Tokenizer::get().decode(text_ids);
   if (well_formed) *well_formed = ok && well_formed_ids(ids);
   if (tokens) *tokens += static_cast<int>(text_ids.size());
   if (trace) trace->ids = ids;
-  return out;
+  const bool keep_a0 = s.gate_on_risk && text.find("=True") == std::string::npos;
+  if (critique) *critique = std::move(text);
+  if (keep_a0) return a0;
+  Tensor h = run(true);
+  return m.refine_from(m.final_norm(h.narrow(1, h.size(1) - na, na)), a0);
 }
 
 Engine::Engine(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}

@@ -219,6 +219,12 @@ TEST(EngineSettings, FromMap) {
   EXPECT_FALSE(EngineSettings::from_map({{"mode", "judge"}}));
   EXPECT_FALSE(EngineSettings::from_map({{"noise", "-1"}}));
   EXPECT_FALSE(EngineSettings::from_map({{"noise", "abc"}}));
+  EXPECT_FALSE(EngineSettings{}.gate_on_risk);
+  EXPECT_TRUE(EngineSettings::from_map({{"gate", "risk"}})->gate_on_risk);
+  EXPECT_FALSE(EngineSettings::from_map({{"gate", "off"}})->gate_on_risk);
+  auto bad_gate = EngineSettings::from_map({{"gate", "sometimes"}});
+  ASSERT_FALSE(bad_gate);
+  EXPECT_NE(bad_gate.message().find("gate=sometimes"), std::string::npos);
 }
 
 }  // namespace

@@ -9,6 +9,7 @@
 #include <time.h>
 
 #include "engine/model/engine.h"
+#include "engine/model/tokenizer.h"
 #include "engine/model/vla.h"
 
 namespace cvla::model {
@@ -178,6 +179,41 @@ TEST(Model, DeterministicForASeedAndAcrossCalls) {
   auto r4 = a->infer(f, s);
   EXPECT_FALSE(plans_equal(r1->refined[0], r4->refined[0]));
   EXPECT_TRUE(plans_equal(r1->rough, r4->rough));
+}
+
+// gate=risk: a critique that flags no risk leaves A0 as it is; one that flags a risk refines
+// exactly as without the gate. The language head's bias picks which: "False" or "True" wins every
+// risk decision.
+TEST(Model, RiskGateKeepsA0OnlyWhenNoRiskIsFlagged) {
+  auto e = Engine::create(small_config(), 5);
+  ASSERT_TRUE(e);
+  randomize_lora(*e);
+  const int t_true = Tokenizer::get().id("True"), t_false = Tokenizer::get().id("False");
+  ASSERT_GE(t_true, 0);
+  ASSERT_GE(t_false, 0);
+  EngineSettings plain, gated;
+  gated.gate_on_risk = true;
+  {  // the DeltaAdaptors start at zero (A1 = A0); give them weights so refinement moves the plan
+    torch::NoGradGuard ng;
+    for (auto* mlp : {&e->impl().model->critic_->route_delta, &e->impl().model->critic_->speed_delta})
+      for (auto& p : (*mlp)->parameters()) p.normal_(0.0, 0.1);
+  }
+  SensorFrame f = make_frame(3);
+  for (bool flag : {false, true}) {
+    {
+      torch::NoGradGuard ng;
+      auto& b = e->impl().model->critic_->lm_b;
+      b[flag ? t_true : t_false] = 100.0;
+      b[flag ? t_false : t_true] = -100.0;
+    }
+    auto a = e->infer(f, plain), g = e->infer(f, gated);
+    ASSERT_TRUE(a && g);
+    ASSERT_EQ(a->critique(), g->critique());  // the gate does not change what the critic says
+    EXPECT_EQ(g->critique().find("=True") != std::string::npos, flag) << g->critique();
+    EXPECT_FALSE(plans_equal(a->refined[0], a->rough));
+    if (flag) EXPECT_TRUE(plans_equal(g->refined[0], a->refined[0]));
+    else EXPECT_TRUE(plans_equal(g->refined[0], g->rough));
+  }
 }
 
 TEST(Model, CachedDecodingEqualsUncachedAndTeacherForcing) {
