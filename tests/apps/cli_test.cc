@@ -111,3 +111,21 @@ TEST(Cli, BenchScenariosPrintsMeanMedianAndMax) {
   for (const char* k : {"mean_s", "median_s", "max_s"}) EXPECT_NE(t.out.find(k), std::string::npos) << k;
   EXPECT_NE(run_cli("bench scenarios --suite nope").code, 0);
 }
+
+namespace cvla {
+namespace {
+// Every example campaign under campaigns/ stays runnable as shipped: the binary (with the model
+// agents registered) plans it.
+TEST(Cli, EveryShippedCampaignPlans) {
+  int n = 0;
+  for (const auto& e : std::filesystem::directory_iterator(std::string(CVLA_SOURCE_DIR) + "/campaigns")) {
+    if (e.path().extension() != ".toml") continue;
+    CliRun r = run_cli("campaign plan " + e.path().string());
+    EXPECT_EQ(r.code, 0) << e.path() << ": " << r.err;
+    EXPECT_NE(r.out.find(" jobs"), std::string::npos) << e.path();
+    ++n;
+  }
+  EXPECT_GE(n, 6);
+}
+}  // namespace
+}  // namespace cvla
