@@ -31,6 +31,7 @@ void add_report_commands(CLI::App& app);    // report, nightly compare
 void add_dataset_commands(CLI::App& app);   // dataset build|stats|show (CriticDrive)
 void add_train_commands(CLI::App& app);     // train stage1|stage2|init
 void add_eval_commands(CLI::App& app);      // eval open-loop
+void add_analyze_commands(CLI::App& app);   // analyze theorem
 
 // Parses repeated --set key=value; keys must start with one of `prefixes`.
 Result<std::map<std::string, std::string>> parse_settings(const std::vector<std::string>& items,
