@@ -51,7 +51,7 @@ const char* paper_table(const std::string& key) {
   std::string last = key.substr(key.rfind('.') == std::string::npos ? 0 : key.rfind('.') + 1);
   if (last == "steps" || last == "refine_steps") return "table4_refinement_steps_core44";
   if (last == "noise" || last == "sigma" || last == "noise_sigma") return "table5_quality_of_A0_core44";
-  if (last == "epochs" || last == "epoch" || last == "critic_epochs") return "table6_critic_epochs_core44";
+  if (last == "epochs" || last == "epoch" || last == "critic_epochs" || last == "checkpoint_epoch") return "table6_critic_epochs_core44";
   if (last == "mode") return "table2_critic_ablation";
   return nullptr;
 }

@@ -219,8 +219,11 @@ Result<EngineSettings> EngineSettings::from_map(const std::map<std::string, std:
         else if (v == "implicit") s.mode = CriticMode::Implicit;
         else return bad(k, v, "stage1, critic or implicit");
       } else if (k == "steps") {
-        s.refine_steps = std::stoi(v, &used);
-        if (used != v.size() || s.refine_steps < 1 || s.refine_steps > 16) return bad(k, v, "an integer in 1..16");
+        const int k_steps = std::stoi(v, &used);
+        if (used != v.size() || k_steps < 0 || k_steps > 16) return bad(k, v, "an integer in 0..16");
+        // 0 refinement steps is Stage-1 alone (the first row of the paper's steps ablation).
+        if (k_steps == 0) s.mode = CriticMode::None;
+        else s.refine_steps = k_steps;
       } else if (k == "noise") {
         s.noise_sigma = std::stod(v, &used);
         if (used != v.size() || !(s.noise_sigma >= 0) || !std::isfinite(s.noise_sigma)) return bad(k, v, "a sigma >= 0 (m)");

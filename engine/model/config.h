@@ -84,7 +84,7 @@ struct EngineSettings {
   // risks, A1 = A0 (the refinement queries are not run). Off by default (the paper always refines).
   bool gate_on_risk = false;
 
-  // From agent/campaign settings: mode=stage1|critic|implicit, steps=K, noise=SIGMA,
+  // From agent/campaign settings: mode=stage1|critic|implicit, steps=K (0: Stage-1 only), noise=SIGMA,
   // noise_seed=N, decode=constrained|free, kv_cache=true|false, max_text=N, gate=off|risk. Unknown keys are
   // left alone (the agent has its own); bad values -> one-line error.
   static Result<EngineSettings> from_map(const std::map<std::string, std::string>& kv);

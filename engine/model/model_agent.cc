@@ -48,14 +48,18 @@ class ModelAgent : public Agent {
 
   Status setup(const AgentContext& ctx) override {
     const std::string me = name();
-    static const char* known[] = {"model",  "mode",     "steps",    "noise",      "noise_seed", "decode",
-                                  "kv_cache", "max_text", "plan_every", "creep", "speed", "checkpoint"};
+    static const char* known[] = {"model",      "mode",  "steps", "noise",      "noise_seed",      "decode", "kv_cache",
+                                  "max_text",   "gate",  "plan_every", "creep", "speed", "checkpoint",
+                                  "checkpoint_epoch"};
     std::map<std::string, std::string> engine_keys;
     for (const auto& [k, v] : ctx.settings) {
       if (std::find_if(std::begin(known), std::end(known), [&](const char* n) { return k == n; }) == std::end(known))
         return Status::error(fmt::format("{}: unknown setting agent.{} (known: model, mode, steps, noise, noise_seed, "
-                                         "decode, kv_cache, max_text, plan_every, creep, speed, checkpoint)", me, k));
-      if (k != "model" && k != "checkpoint" && k != "plan_every" && k != "creep" && k != "speed") engine_keys[k] = v;
+                                         "decode, kv_cache, max_text, gate, plan_every, creep, speed, checkpoint, "
+                                         "checkpoint_epoch)", me, k));
+      if (k != "model" && k != "checkpoint" && k != "checkpoint_epoch" && k != "plan_every" && k != "creep" &&
+          k != "speed")
+        engine_keys[k] = v;
     }
     if (!engine_keys.count("mode")) engine_keys["mode"] = critic_agent_ ? "critic" : "stage1";
     if (!critic_agent_ && engine_keys["mode"] != "stage1")
@@ -102,6 +106,19 @@ class ModelAgent : public Agent {
       path = *d;
     }
     std::error_code ec;
+    // agent.checkpoint_epoch=N: agent.model names a training run's folder; its epoch_NN.ckpt is used
+    // (the critic-epochs ablation sweeps N).
+    if (auto it = ctx.settings.find("checkpoint_epoch"); it != ctx.settings.end()) {
+      char* end = nullptr;
+      long n = std::strtol(it->second.c_str(), &end, 10);
+      if (end == it->second.c_str() || *end || n < 0 || n > 9999)
+        return Status::error(fmt::format("{}: agent.checkpoint_epoch: '{}' is not an epoch number", me, it->second));
+      if (mit == ctx.settings.end() && cit == ctx.settings.end())
+        return Status::error(me + ": agent.checkpoint_epoch needs agent.model = a training run's folder");
+      if (!fs::is_directory(path, ec))
+        return Status::error(fmt::format("{}: agent.checkpoint_epoch: agent.model {} is not a folder", me, path));
+      path = (fs::path(path) / fmt::format("epoch_{:02d}.ckpt", n)).string();
+    }
     if (!fs::is_regular_file(path, ec))
       return Status::error(fmt::format("{}: agent.model {}: no such checkpoint file", me, path));
     CheckpointMeta meta;

@@ -564,6 +564,16 @@ Result<TrainSummary> run_training(const TrainOptions& o, const SampleSource& dat
                                sampler->group_sizes()[1], sampler->group_sizes()[2]);
   }
 
+  // The critic before any training (Stage-1 + the critic as initialised): epoch 0 of the paper's
+  // critic-epochs ablation (agent.checkpoint_epoch=0).
+  if (o.stage == Stage::Stage2 && start_epoch == 1) {
+    model::CheckpointMeta meta;
+    meta.stage = to_string(o.stage);
+    meta.manifest = sum.manifest;
+    meta.metrics = {{"epoch", 0}};
+    if (Status st = loop.engine().save(dir + "/epoch_00.ckpt", meta); !st) return st;
+  }
+
   const auto run0 = clk::now();
   int64_t run_steps = 0;
   const int64_t run_total = steps_per_epoch * (std::min(o.epochs, o.stop_after_epoch > 0 ? o.stop_after_epoch : o.epochs) -

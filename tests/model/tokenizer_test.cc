@@ -213,9 +213,14 @@ TEST(EngineSettings, FromMap) {
   EXPECT_FALSE(s->constrained);
   EXPECT_FALSE(s->kv_cache);
   EXPECT_EQ(EngineSettings::from_map({{"mode", "stage1"}})->mode, CriticMode::None);
-  auto bad = EngineSettings::from_map({{"steps", "0"}});
+  // steps=0: Stage-1 alone, whatever the mode says.
+  EXPECT_EQ(EngineSettings::from_map({{"steps", "0"}})->mode, CriticMode::None);
+  EXPECT_EQ(EngineSettings::from_map({{"mode", "critic"}, {"steps", "0"}})->mode, CriticMode::None);
+  EXPECT_EQ(EngineSettings::from_map({{"steps", "1"}})->mode, CriticMode::Language);
+  EXPECT_FALSE(EngineSettings::from_map({{"steps", "17"}}));
+  auto bad = EngineSettings::from_map({{"steps", "-1"}});
   ASSERT_FALSE(bad);
-  EXPECT_NE(bad.message().find("steps=0"), std::string::npos);
+  EXPECT_NE(bad.message().find("steps=-1"), std::string::npos);
   EXPECT_FALSE(EngineSettings::from_map({{"mode", "judge"}}));
   EXPECT_FALSE(EngineSettings::from_map({{"noise", "-1"}}));
   EXPECT_FALSE(EngineSettings::from_map({{"noise", "abc"}}));

@@ -102,6 +102,24 @@ TEST(TrainCli, Stage1TrainsResumesAndEvalPrintsAllSections) {
   CliRun s2 = run_cli("train stage2 --data synthetic:36 --init " + dir + "/last.ckpt --out " + dir +
                       "/s2 --epochs 1 --batch 8 --mix base");
   ASSERT_EQ(s2.code, 0) << s2.err;
+  // A fresh Stage-2 run also keeps its untrained critic (epoch 0 of the critic-epochs ablation),
+  // and agent.checkpoint_epoch picks a run's epoch from its folder.
+  EXPECT_TRUE(fs::exists(dir + "/s2/epoch_00.ckpt"));
+  EXPECT_TRUE(fs::exists(dir + "/s2/epoch_01.ckpt"));
+  for (int epoch : {0, 1}) {
+    CliRun d = run_cli("route run --suite smoke --route 0 --agent criticvla --seed 1 --set agent.model=" + dir +
+                       "/s2 --set agent.checkpoint_epoch=" + std::to_string(epoch) +
+                       " --set agent.gate=risk --set agent.plan_every=4 --set sim.max_ticks=40 --json");
+    EXPECT_EQ(d.code, 0) << epoch << ": " << d.err;
+  }
+  CliRun no_epoch = run_cli("route run --suite smoke --route 0 --agent criticvla --set agent.model=" + dir +
+                            "/s2 --set agent.checkpoint_epoch=7");
+  EXPECT_EQ(no_epoch.code, 2);
+  EXPECT_NE(no_epoch.err.find("epoch_07.ckpt: no such checkpoint file"), std::string::npos) << no_epoch.err;
+  CliRun not_dir = run_cli("route run --suite smoke --route 0 --agent criticvla --set agent.model=" + dir +
+                           "/last.ckpt --set agent.checkpoint_epoch=1");
+  EXPECT_EQ(not_dir.code, 2);
+  EXPECT_NE(not_dir.err.find("is not a folder"), std::string::npos) << not_dir.err;
   CliRun e = run_cli("eval open-loop --data synthetic:36 --model " + dir + "/s2/last.ckpt");
   ASSERT_EQ(e.code, 0) << e.err;
   for (const char* s : {"waypoint L2", "gt ", "mgs ", "epas ", "precision", "well-formed critiques"})
