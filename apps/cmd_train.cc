@@ -86,7 +86,7 @@ namespace {
 
 struct TrainCli {
   train::TrainOptions opt;
-  std::string data, mix = "full";
+  std::string data, mix = "full", critic = "language";
   bool no_augment = false, resplit = false;
 };
 
@@ -129,6 +129,9 @@ void run_train(TrainCli& o) {
   if (o.opt.stage == train::Stage::Stage2) {
     if (o.mix != "base" && o.mix != "full") return fail(kExitBadInput, "--mix: expected base or full, got '" + o.mix + "'");
     o.opt.mix = o.mix == "base" ? train::Mix::Base : train::Mix::Full;
+    if (o.critic != "language" && o.critic != "implicit")
+      return fail(kExitBadInput, "--critic: expected language or implicit, got '" + o.critic + "'");
+    o.opt.implicit_critic = o.critic == "implicit";
     std::error_code ec;
     if (!fs::is_regular_file(o.opt.init, ec)) return fail(kExitBadInput, "--init " + o.opt.init + ": no such file");
   }
@@ -172,6 +175,9 @@ void add_train_commands(CLI::App& app) {
   add_common(s2, *o2);
   s2->add_option("--init", o2->opt.init, "The Stage-1 checkpoint to start from")->required();
   s2->add_option("--mix", o2->mix, "base (MGS + 15% GT) or full ((MGS + GT) and EPAS 1:1; default)");
+  s2->add_option("--critic", o2->critic,
+                 "language (default: critique then refinement) or implicit (the same refinement without language, "
+                 "the paper's implicit-critic ablation; run it with agent.mode=implicit)");
   s2->add_option("--w-lang", o2->opt.w_lang, "Loss weight of the critique cross-entropy (default 1)")
       ->check(CLI::Range(0.0, 1e6));
   s2->callback([o2] { run_train(*o2); });

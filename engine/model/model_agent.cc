@@ -128,6 +128,14 @@ class ModelAgent : public Agent {
       return Status::error(fmt::format("{}: checkpoint {} is a '{}' checkpoint without a trained critic; mode {} needs "
                                        "a stage2 checkpoint (or use --agent stage1 / agent.mode=stage1)",
                                        me, path, meta.stage, to_string(settings_.mode)));
+    // A critic trained without language (train stage2 --critic implicit) only runs implicitly, and
+    // the other way round: the untrained path would refine with weights that never saw it.
+    if (settings_.mode != CriticMode::None && meta.stage == "stage2") {
+      const bool implicit_ckpt = meta.manifest.value("train_options", nlohmann::json::object()).value("critic", "") == "implicit";
+      if (implicit_ckpt != (settings_.mode == CriticMode::Implicit))
+        return Status::error(fmt::format("{}: checkpoint {} has {} critic; run it with agent.mode={}", me, path,
+                                         implicit_ckpt ? "an implicit" : "a language", implicit_ckpt ? "implicit" : "critic"));
+    }
     engine_ = std::make_unique<Engine>(std::move(*e));
     model_path_ = path;
     last_.reset();

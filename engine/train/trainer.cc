@@ -92,6 +92,7 @@ nlohmann::json result_options(const TrainOptions& o) {
   if (o.stage == Stage::Stage2) {
     j["mix"] = to_string(o.mix);
     j["init"] = o.init;
+    if (o.implicit_critic) j["critic"] = "implicit";  // absent: language (runs before this option resume)
   }
   return j;
 }
@@ -226,7 +227,9 @@ class Loop {
         torch::NoGradGuard ng;
         ctx = m.encode_context(b->frame);
       }
-      l = model::critic_loss(m.critic(ctx, b->rough, &b->text, CriticMode::Language), &b->text, b->expert, w);
+      const model::TextBatch* text = o_.implicit_critic ? nullptr : &b->text;
+      l = model::critic_loss(m.critic(ctx, b->rough, text, o_.implicit_critic ? CriticMode::Implicit : CriticMode::Language),
+                             text, b->expert, w);
     } else {
       l = model::stage1_loss(m.stage1(m.encode_context(b->frame)), b->expert, w);
     }
@@ -253,19 +256,22 @@ class Loop {
       Tensor ctx = m.encode_context(b->frame);
       const double bs = static_cast<double>(b->size);
       if (stage2()) {
-        auto out = m.critic(ctx, b->rough, &b->text, CriticMode::Language);
-        auto l = model::critic_loss(out, &b->text, b->expert, w);
+        const model::TextBatch* text = o_.implicit_critic ? nullptr : &b->text;
+        auto out = m.critic(ctx, b->rough, text, o_.implicit_critic ? CriticMode::Implicit : CriticMode::Language);
+        auto l = model::critic_loss(out, text, b->expert, w);
         loss += l.total.item<double>() * bs;
         route += l2_sum(out.refined.route, b->expert.route);
         speed += l2_sum(out.refined.speed, b->expert.speed);
         a0_route += l2_sum(b->rough.route, b->expert.route);
         a0_speed += l2_sum(b->rough.speed, b->expert.speed);
-        const int64_t L = b->text.ids.size(1);
-        Tensor tgt = b->text.ids.narrow(1, 1, L - 1);
-        Tensor pred = out.logits.narrow(1, 0, L - 1).argmax(-1);
-        Tensor valid = torch::arange(L - 1).unsqueeze(0) < (b->text.len - 1).unsqueeze(1);
-        correct += ((pred == tgt) & valid).sum().item<int64_t>();
-        tokens += valid.sum().item<int64_t>();
+        if (text) {
+          const int64_t L = b->text.ids.size(1);
+          Tensor tgt = b->text.ids.narrow(1, 1, L - 1);
+          Tensor pred = out.logits.narrow(1, 0, L - 1).argmax(-1);
+          Tensor valid = torch::arange(L - 1).unsqueeze(0) < (b->text.len - 1).unsqueeze(1);
+          correct += ((pred == tgt) & valid).sum().item<int64_t>();
+          tokens += valid.sum().item<int64_t>();
+        }
       } else {
         auto a0 = m.stage1(ctx);
         auto l = model::stage1_loss(a0, b->expert, w);
@@ -284,7 +290,8 @@ class Loop {
     if (stage2()) {
       v["a0_route_l2"] = a0_route / dn;
       v["a0_speed_l2"] = a0_speed / dn;
-      v["critique_token_acc"] = tokens ? static_cast<double>(correct) / static_cast<double>(tokens) : 0.0;
+      if (!o_.implicit_critic)
+        v["critique_token_acc"] = tokens ? static_cast<double>(correct) / static_cast<double>(tokens) : 0.0;
     }
     return v;
   }

@@ -68,6 +68,7 @@ struct AugmentOptions {
 struct TrainOptions {
   Stage stage = Stage::Stage1;
   Mix mix = Mix::Full;         // Stage-2 only
+  bool implicit_critic = false;  // Stage-2 only: train the refinement without language (CriticMode::Implicit)
   std::string out_dir;         // checkpoints, log, state
   std::string init;            // Stage-2: the Stage-1 checkpoint to start from (required)
   std::vector<std::string> config;  // Stage-1: ModelConfig overrides "key=value"

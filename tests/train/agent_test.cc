@@ -120,6 +120,23 @@ TEST(TrainCli, Stage1TrainsResumesAndEvalPrintsAllSections) {
                            "/last.ckpt --set agent.checkpoint_epoch=1");
   EXPECT_EQ(not_dir.code, 2);
   EXPECT_NE(not_dir.err.find("is not a folder"), std::string::npos) << not_dir.err;
+  // The implicit critic: trained without language, run only implicitly (and the language critic
+  // only with language).
+  CliRun im = run_cli("train stage2 --data synthetic:36 --init " + dir + "/last.ckpt --out " + dir +
+                      "/s2i --epochs 1 --batch 8 --mix base --critic implicit");
+  ASSERT_EQ(im.code, 0) << im.err;
+  const std::string drive = "route run --suite smoke --route 0 --agent criticvla --seed 1 --set sim.max_ticks=20 ";
+  EXPECT_EQ(run_cli(drive + "--set agent.model=" + dir + "/s2i/last.ckpt --set agent.mode=implicit").code, 0);
+  CliRun wrong = run_cli(drive + "--set agent.model=" + dir + "/s2i/last.ckpt");
+  EXPECT_EQ(wrong.code, 2);
+  EXPECT_NE(wrong.err.find("has an implicit critic; run it with agent.mode=implicit"), std::string::npos) << wrong.err;
+  CliRun wrong2 = run_cli(drive + "--set agent.model=" + dir + "/s2/last.ckpt --set agent.mode=implicit");
+  EXPECT_EQ(wrong2.code, 2);
+  EXPECT_NE(wrong2.err.find("has a language critic; run it with agent.mode=critic"), std::string::npos) << wrong2.err;
+  CliRun bad_critic = run_cli("train stage2 --data synthetic:36 --init " + dir + "/last.ckpt --out " + dir +
+                              "/s2x --critic loud");
+  EXPECT_EQ(bad_critic.code, 2);
+  EXPECT_EQ(bad_critic.err, "criticvla: --critic: expected language or implicit, got 'loud'\n");
   CliRun e = run_cli("eval open-loop --data synthetic:36 --model " + dir + "/s2/last.ckpt");
   ASSERT_EQ(e.code, 0) << e.err;
   for (const char* s : {"waypoint L2", "gt ", "mgs ", "epas ", "precision", "well-formed critiques"})
