@@ -113,6 +113,7 @@ void add_campaign_commands(CLI::App& app) {
     std::vector<std::string> binds;
     bool resume = false, quiet = false;
     std::string progress = "auto", sync = "full";
+    int prefetch = 0;
   };
   auto ro = std::make_shared<RunOpts>();
   run->add_option("spec", ro->spec, "Campaign spec (TOML)")->required();
@@ -130,9 +131,13 @@ void add_campaign_commands(CLI::App& app) {
                   "auto (default): bar on a terminal, lines otherwise")
       ->check(CLI::IsMember({"auto", "bar", "lines", "quiet"}));
   run->add_option("--sync", ro->sync,
-                  "full (default): a stored result survives power loss (fsync per result); normal: it survives "
+                  "full (default): a stored result survives power loss (fsync per commit); normal: it survives "
                   "any process crash")
       ->check(CLI::IsMember({"full", "normal"}));
+  run->add_option("--prefetch", ro->prefetch,
+                  "Jobs a worker may hold at once, running + queued, up to what it announces (worker --slots); "
+                  "0 (default): auto, more only while its jobs are short")
+      ->check(CLI::Range(0, proto::kMaxSlots));
   run->callback([ro] {
     auto spec = load_campaign(ro->spec, catalog());
     if (!spec) return fail(kExitBadInput, spec.message());
@@ -147,6 +152,7 @@ void add_campaign_commands(CLI::App& app) {
     o.curve_allowed_dir = ro->curve_allowed;
     o.quiet = ro->quiet || ro->progress == "quiet";
     o.sync_full = ro->sync == "full";
+    o.prefetch = ro->prefetch;
     o.bar = !o.quiet && (ro->progress == "bar" || (ro->progress == "auto" && isatty(STDOUT_FILENO)));
     if (fs::path(o.db_path).has_parent_path()) {
       std::error_code ec;
@@ -254,8 +260,14 @@ void add_campaign_commands(CLI::App& app) {
                                  bo->workers, dir, "noop");
       if (noop.exit_code != 0) return fail(kExitFailed, "bench orchestration: no-op campaign: " + noop.message);
       double noop_rate = noop.stored / std::max(noop.loop_s, 1e-9);
+      // The same without the workers' process start (loading the binary), which a long campaign
+      // pays once: the rate of dispatching itself.
+      double running_s = noop.loop_s - noop.start_s;
+      double running_rate = noop.stored / std::max(running_s, 1e-9);
       nlohmann::ordered_json j;
-      j["noop"] = {{"jobs", noop.stored}, {"workers", bo->workers}, {"seconds", noop.loop_s}, {"jobs_per_s", noop_rate},
+      j["noop"] = {{"jobs", noop.stored},          {"workers", bo->workers},
+                   {"seconds", noop.loop_s},       {"jobs_per_s", noop_rate},
+                   {"start_s", noop.start_s},      {"jobs_per_s_after_start", running_rate},
                    {"target_jobs_per_s", 5000}};
       if (bo->real_routes > 0) {
         std::string routes;
@@ -277,8 +289,9 @@ void add_campaign_commands(CLI::App& app) {
         std::cout << j.dump() << "\n";
         return;
       }
-      std::cout << fmt::format("no-op jobs: {} jobs on {} workers in {:.2f} s = {:.0f} jobs/s (target >= 5000)\n",
-                               noop.stored, bo->workers, noop.loop_s, noop_rate);
+      std::cout << fmt::format("no-op jobs: {} jobs on {} workers in {:.2f} s = {:.0f} jobs/s (target >= 5000); "
+                               "without the {:.2f} s until the first job was sent (workers starting): {:.0f} jobs/s\n",
+                               noop.stored, bo->workers, noop.loop_s, noop_rate, noop.start_s, running_rate);
       if (j.contains("real"))
         std::cout << fmt::format("real campaign ({} b2d220 routes, expert): 1 worker {:.2f} s, {} workers {:.2f} s, "
                                  "speed-up {:.2f}x (target >= 1.8x)\n",

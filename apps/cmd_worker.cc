@@ -1,5 +1,5 @@
 // criticvla worker: one campaign worker process (worker/worker_client.h) that runs the jobs a
-// coordinator sends, one at a time, in this process (worker/job_exec.h).
+// coordinator sends, one at a time (a few may wait in its queue), in this process (worker/job_exec.h).
 #include <iostream>
 
 #include "apps/commands.h"
@@ -19,6 +19,10 @@ void add_worker_commands(CLI::App& app) {
   w->add_option("--idle-exit", o->idle_exit_s, "Exit after this many seconds without a coordinator (0: never)")
       ->check(CLI::Range(0.0, 1e9));
   w->add_option("--max-jobs", o->max_jobs, "Exit after this many jobs (0: no limit)")->check(CLI::Range(0, 1000000000));
+  w->add_option("--slots", o->slots,
+                "Jobs this worker may hold at once, running + queued (default 32; 1: no prefetch). They still run "
+                "one at a time; the coordinator decides how many to send")
+      ->check(CLI::Range(1, proto::kMaxSlots));
   w->callback([o] {
     std::string error;
     int code = run_worker(*o, [](const proto::Job& job) { return execute_job(job); }, &error);

@@ -81,10 +81,13 @@ struct JobState {
   proto::Job job;  // id, kind, suite, route, seed, agent, settings, timeout_s (attempt set at dispatch)
   int64_t run_id = 0;
   std::string variant;
+  // Running: sent to `worker` and not answered yet (running there or waiting in its queue).
   enum class S { Queued, Running, Done } s = S::Queued;
   int failures = 0;    // attempts that ended without a result
   std::string worker;  // routing id while Running
-  Clock::time_point started;
+  // Lost with a worker that held several jobs: which one crashed it is unknown, so it runs alone
+  // from now on (nothing queued behind it) and a loss is then charged to it exactly.
+  bool solo = false;
 };
 
 struct WorkerState {
@@ -94,8 +97,21 @@ struct WorkerState {
   bool usable = true;   // false after its job was abandoned, until it sends ready again
   bool announced = false;  // its `ready` has been seen (and "joined" printed)
   Clock::time_point last_seen;
-  int job = -1;         // index into jobs_, -1 idle
+  // Jobs sent and not answered (indices into jobs_), in the order the worker runs them: the
+  // front is running, the rest wait in its queue. It holds at most `slots` (1 unless announced).
+  std::deque<int> held;
+  int slots = 1;
+  Clock::time_point front_started;  // when held.front() started (no earlier than it really did)
+  double job_s = -1;                // its recent job length (moving average); -1: none finished yet
 };
+
+// Auto prefetch: a worker gets as many jobs as it finishes in this long by its recent job length,
+// so short jobs pipeline (no round trip per job) while long ones go one at a time (a queued long
+// job would idle another worker at the campaign's end). At most this many in auto mode.
+constexpr double kLookaheadS = 0.05;
+constexpr int kMaxAutoDepth = 32;
+// Results that arrive together are stored in one transaction, at most this many.
+constexpr size_t kMaxResultBatch = 512;
 
 struct LocalProc {
   int slot = 0;
@@ -182,7 +198,7 @@ class Coordinator {
   // The live bar: [#####-----] done/planned, failed, running, running DS / SR, ETA.
   void draw_bar() {
     int running = 0;
-    for (const auto& [rid, w] : workers_) running += w.job >= 0;
+    for (const auto& [rid, w] : workers_) running += !w.held.empty();
     int total = std::max(oc_.planned_jobs, 1), width = 24;
     int fill = static_cast<int>(width * double(finished_) / total + 1e-9);
     double el = seconds_since(t0_);
@@ -458,7 +474,7 @@ class Coordinator {
   void receive_all() {
     for (int n = 0; n < 1000; ++n) {
       auto r = zmqx::try_recv(*router_);
-      if (r.code != zmqx::Io::Ok) return;
+      if (r.code != zmqx::Io::Ok) break;
       if (r.frames.size() != 2) {
         if (!r.frames.empty()) protocol_problem(r.frames[0], "malformed message: expected one body frame", false);
         continue;
@@ -470,12 +486,17 @@ class Coordinator {
         protocol_problem(rid, m.message(), version);
         continue;
       }
+      // Results are stored in batches; anything else that may change a job's state (an error, a
+      // ready, a worker leaving) sees every result that arrived before it stored first.
+      if (m->type != proto::Type::Result && m->type != proto::Type::Heartbeat) flush_results();
       handle(rid, *m);
     }
+    flush_results();
   }
 
   // A message we cannot use: tell the sender; a fatal problem (version) also drops the worker.
   void protocol_problem(const std::string& rid, const std::string& why, bool fatal) {
+    if (fatal) flush_results();  // what it sent before is stored before its jobs go back
     send(rid, proto::make_error("", "protocol", why, fatal));
     int& n = warned_[rid];
     if (n++ < 3) line(fmt::format("refused a message from {}: {}{}", printable(rid), why, fatal ? " (peer dropped)" : ""));
@@ -496,19 +517,84 @@ class Coordinator {
 
   // A worker that reports it is running `job_id` (after a coordinator restart, say) keeps it.
   void adopt(WorkerState& w, const std::string& job_id) {
-    if (job_id.empty() || w.job >= 0) return;
-    auto it = index_.find(job_id);
-    if (it == index_.end()) return;
-    JobState& j = jobs_[it->second];
-    if (j.s != JobState::S::Queued) return;
-    j.s = JobState::S::Running;
-    j.worker = w.rid;
-    j.started = Clock::now();
-    w.job = it->second;
-    line(fmt::format("worker {} carries on with job {}", w.name, job_id));
+    if (job_id.empty() || !w.held.empty()) return;
+    int idx = adoptable(w, job_id);
+    if (idx < 0) return;
+    w.held.push_back(idx);
+    w.front_started = Clock::now();
   }
 
-  void handle(const std::string& rid, const proto::Message& m) {
+  // Marks a queued job as held by `w` (it reported holding it); its index, or -1.
+  int adoptable(WorkerState& w, const std::string& job_id) {
+    auto it = index_.find(job_id);
+    if (it == index_.end()) return -1;
+    JobState& j = jobs_[it->second];
+    if (j.s != JobState::S::Queued) return -1;
+    j.s = JobState::S::Running;
+    j.worker = w.rid;
+    line(fmt::format("worker {} carries on with job {}", w.name, job_id));
+    return it->second;
+  }
+
+  bool ours(const WorkerState& w, int idx) const {
+    return jobs_[idx].s == JobState::S::Running && jobs_[idx].worker == w.rid;
+  }
+
+  // `ready` names what the worker holds (running job_id, then queued): our list follows it; jobs
+  // we sent that it does not name are lost (never arrived, or their result is on its way).
+  void reconcile(WorkerState& w, const proto::Message& m) {
+    std::vector<std::string> named;
+    if (!m.job_id.empty()) named.push_back(m.job_id);
+    named.insert(named.end(), m.queued.begin(), m.queued.end());
+    std::vector<int> missing;
+    for (int idx : w.held)
+      if (ours(w, idx) && std::find(named.begin(), named.end(), jobs_[idx].job.id) == named.end()) missing.push_back(idx);
+    int old_front = w.held.empty() ? -1 : w.held.front();
+    bool single = w.held.size() == 1;
+    std::deque<int> held;
+    for (const auto& id : named) {
+      auto it = index_.find(id);
+      if (it == index_.end()) continue;
+      int idx = it->second;
+      if (std::find(w.held.begin(), w.held.end(), idx) != w.held.end()) {
+        if (ours(w, idx) && std::find(held.begin(), held.end(), idx) == held.end()) held.push_back(idx);
+      } else if (int a = adoptable(w, id); a >= 0) {
+        held.push_back(a);
+      }
+    }
+    w.held = held;
+    if (w.held.empty() || w.held.front() != old_front) w.front_started = Clock::now();
+    if (missing.empty()) return;
+    if (single) {  // one job at a time, as before prefetch: its loss is one failed attempt
+      fail_attempt(missing[0], fmt::format("worker {} restarted without it", w.name));
+      return;
+    }
+    line(fmt::format("worker {} no longer holds {} job{} sent to it; re-queued", w.name, missing.size(),
+                     missing.size() == 1 ? "" : "s"));
+    requeue(missing, false);
+  }
+
+  // Jobs back at the head of the queue in their order, without counting a failed attempt.
+  void requeue(const std::vector<int>& idxs, bool solo) {
+    for (auto it = idxs.rbegin(); it != idxs.rend(); ++it) {
+      JobState& j = jobs_[*it];
+      if (j.s != JobState::S::Running) continue;
+      j.s = JobState::S::Queued;
+      j.worker.clear();
+      j.solo = j.solo || solo;
+      (j.solo ? solo_queue_ : queue_).push_front(*it);
+    }
+  }
+
+  // The jobs `w` holds that are still ours (not answered by another worker meanwhile).
+  std::vector<int> ours_held(const WorkerState& w) const {
+    std::vector<int> out;
+    for (int idx : w.held)
+      if (ours(w, idx)) out.push_back(idx);
+    return out;
+  }
+
+  void handle(const std::string& rid, proto::Message& m) {
     switch (m.type) {
       case proto::Type::Ready: {
         if (std::find(m.kinds.begin(), m.kinds.end(), spec_.kind) == m.kinds.end()) {
@@ -522,21 +608,17 @@ class Coordinator {
         w.host = m.host;
         w.pid = m.pid;
         w.usable = true;
+        w.slots = m.slots > 0 ? m.slots : 1;  // a worker from before prefetch: one at a time
         auto p = procs_.find(static_cast<pid_t>(m.pid));
         if (p != procs_.end() && m.host == hostname() && w.name.rfind("local-", 0) == 0) {
           w.local = true;
           p->second.ready = true;
           early_deaths_ = 0;
         }
-        if (w.job >= 0 && jobs_[w.job].job.id != m.job_id) {  // it lost the job we gave it
-          int idx = w.job;
-          w.job = -1;
-          if (jobs_[idx].s == JobState::S::Running && jobs_[idx].worker == rid)
-            fail_attempt(idx, fmt::format("worker {} restarted without it", w.name));
-        }
         if (!known && !opt_.quiet)
-          line(fmt::format("worker {} joined (host {}, pid {}{})", w.name, w.host, w.pid, w.local ? ", local" : ""));
-        adopt(w, m.job_id);
+          line(fmt::format("worker {} joined (host {}, pid {}{}{})", w.name, w.host, w.pid, w.local ? ", local" : "",
+                           w.slots > 1 ? fmt::format(", {} slots", w.slots) : ""));
+        reconcile(w, m);
         send(rid, heartbeat());
         return;
       }
@@ -546,7 +628,7 @@ class Coordinator {
         return;
       }
       case proto::Type::Result:
-        on_result(rid, m);
+        on_result(rid, std::move(m));
         return;
       case proto::Type::Error:
         on_error(rid, m);
@@ -568,11 +650,22 @@ class Coordinator {
     return hb;
   }
 
-  void release(WorkerState& w, int idx) {
-    if (w.job == idx) w.job = -1;
+  // Takes job `idx` out of w's held list; when it was the running one, the next starts now.
+  void release(WorkerState& w, int idx, bool finished) {
+    auto it = std::find(w.held.begin(), w.held.end(), idx);
+    if (it == w.held.end()) return;
+    bool front = it == w.held.begin();
+    w.held.erase(it);
+    if (!front) return;
+    auto now = Clock::now();
+    if (finished) {
+      double d = std::chrono::duration<double>(now - w.front_started).count();
+      w.job_s = w.job_s < 0 ? d : 0.7 * w.job_s + 0.3 * d;
+    }
+    w.front_started = now;
   }
 
-  void on_result(const std::string& rid, const proto::Message& m) {
+  void on_result(const std::string& rid, proto::Message&& m) {
     WorkerState& w = touch(rid);
     auto it = index_.find(m.job_id);
     proto::Message ack = proto::make(proto::Type::Ack);
@@ -590,7 +683,7 @@ class Coordinator {
     }
     int idx = it->second;
     JobState& j = jobs_[idx];
-    release(w, idx);
+    release(w, idx, true);
     if (j.s == JobState::S::Done) {
       ++oc_.duplicates;
       line(fmt::format("duplicate result for job {} from {}: already stored, ignored", j.job.id, w.name));
@@ -612,24 +705,42 @@ class Coordinator {
     if (m.record.contains("criticvla") && m.record["criticvla"].is_object() &&
         m.record["criticvla"].contains("attempt") && m.record["criticvla"]["attempt"].is_number_integer())
       attempt = m.record["criticvla"]["attempt"].get<int>();
-    auto stored = store_->put_result(j.run_id, j.job.route, m.record, attempt);
-    if (!stored) {  // no ack: the worker keeps the result and sends it again
+    // Stored with the others that arrived together (flush_results), then acknowledged.
+    pending_.push_back(PendingResult{rid, w.name, idx});
+    pending_writes_.push_back(ResultWrite{j.run_id, j.job.route, std::move(m.record), attempt,
+                                          m.frames.is_object() ? std::move(m.frames) : nlohmann::json()});
+    if (pending_.size() >= kMaxResultBatch) flush_results();
+  }
+
+  // Writes the pending results in one transaction, then acks each: an ack still means "durably
+  // stored", and a batch costs one commit (one fsync under --sync full) instead of one per result.
+  void flush_results() {
+    if (pending_.empty()) return;
+    std::vector<PendingResult> batch;
+    std::vector<ResultWrite> writes;
+    batch.swap(pending_);
+    writes.swap(pending_writes_);
+    auto stored = store_->put_result_batch(writes);
+    if (!stored) {  // no ack: the workers keep the results and send them again
       fatal(1, "store: " + stored.message());
       return;
     }
-    if (*stored && m.frames.is_object()) {  // the drill-down log; a route's first log is kept
-      if (Status st = store_->put_frames(FrameLog{j.run_id, j.job.route, m.frames}); !st)
-        line(fmt::format("job {}: keyframe log not stored: {}", j.job.id, st.message()));
+    for (size_t i = 0; i < batch.size(); ++i) {
+      const PendingResult& p = batch[i];
+      proto::Message ack = proto::make(proto::Type::Ack);
+      ack.job_id = jobs_[p.idx].job.id;
+      send(p.rid, ack);
+      if (jobs_[p.idx].s == JobState::S::Done || !(*stored)[i]) {
+        mark_done(p.idx);
+        ++oc_.duplicates;
+        line(fmt::format("duplicate result for job {} from {}: the store already had it", jobs_[p.idx].job.id,
+                         p.worker));
+        continue;
+      }
+      mark_done(p.idx);
+      ++oc_.stored;
+      progress(p.idx, writes[i].record, p.worker, writes[i].attempt);
     }
-    send(rid, ack);
-    mark_done(idx);
-    if (!*stored) {
-      ++oc_.duplicates;
-      line(fmt::format("duplicate result for job {} from {}: the store already had it", j.job.id, w.name));
-      return;
-    }
-    ++oc_.stored;
-    progress(idx, m.record, w.name, attempt);
   }
 
   void on_error(const std::string& rid, const proto::Message& m) {
@@ -637,7 +748,7 @@ class Coordinator {
     auto it = index_.find(m.job_id);
     int idx = it == index_.end() ? -1 : it->second;
     bool on_its_job = idx >= 0 && jobs_[idx].s == JobState::S::Running && jobs_[idx].worker == rid;
-    if (idx >= 0) release(w, idx);
+    if (idx >= 0) release(w, idx, false);
     if (m.error_class == "bad_input" && on_its_job) {
       const JobState& j = jobs_[idx];
       fatal(2, fmt::format("job {} (variant {}, seed {}, route {}): bad input: {}", j.job.id, j.variant, j.job.seed,
@@ -646,20 +757,17 @@ class Coordinator {
     }
     if (on_its_job) {
       if (m.error_class == "busy") {
-        jobs_[idx].s = JobState::S::Queued;
-        queue_.push_front(idx);
+        requeue({idx}, false);
       } else {
         fail_attempt(idx, fmt::format("{} on {}: {}", m.error_class, w.name, m.text));
       }
     } else if (m.job_id.empty()) {
       line(fmt::format("worker {} reports {}: {}", w.name, m.error_class, m.text));
     }
-    if (m.fatal) {
-      if (w.job >= 0) {
-        int j = w.job;
-        w.job = -1;
-        if (jobs_[j].s == JobState::S::Running && jobs_[j].worker == rid) fail_attempt(j, "worker " + w.name + " gave up");
-      }
+    if (m.fatal) {  // it leaves: the job it named is handled above; the rest it held go back
+      std::vector<int> left = ours_held(w);
+      if (left.size() == 1 && !on_its_job) fail_attempt(left[0], "worker " + w.name + " gave up");
+      else requeue(left, false);
       workers_.erase(rid);
     }
   }
@@ -688,7 +796,7 @@ class Coordinator {
     j.worker.clear();
     if (j.failures < spec_.retries) {
       ++oc_.retries;
-      queue_.push_back(idx);
+      (j.solo ? solo_queue_ : queue_).push_back(idx);
       line(fmt::format("job {} (variant {}, seed {}, route {}) attempt {} failed: {}; re-queued (attempt {} of {})",
                        j.job.id, j.variant, j.job.seed, j.job.route, j.failures, why, j.failures + 1, spec_.retries));
       return;
@@ -719,7 +827,8 @@ class Coordinator {
     ds_sum_ += ds;
     std::string status = record.value("status", std::string("?"));
     if (status.rfind("Failed", 0) == 0) ++failed_routes_;
-    if (auto f = route_figures(record); f && f->success) ++successes_;
+    if (opt_.bar)  // only the bar shows it, and reading the figures costs (no-op jobs: per job)
+      if (auto f = route_figures(record); f && f->success) ++successes_;
     if (opt_.quiet) return;
     if (opt_.bar) {
       draw_bar();
@@ -740,8 +849,18 @@ class Coordinator {
     ++oc_.worker_deaths;
     if (!stopping_) line(fmt::format("worker {} lost: {}", w.name, why));
     if (w.local && procs_.count(static_cast<pid_t>(w.pid))) kill(static_cast<pid_t>(w.pid), SIGKILL);
-    if (w.job >= 0 && jobs_[w.job].s == JobState::S::Running && jobs_[w.job].worker == rid && !stopping_)
-      fail_attempt(w.job, "worker " + w.name + " " + why);
+    if (stopping_) return;
+    std::vector<int> lost = ours_held(w);
+    if (lost.size() == 1) {  // it was running this one: the loss is one failed attempt
+      fail_attempt(lost[0], "worker " + w.name + " " + why);
+    } else if (lost.size() > 1) {
+      // The front job was probably running, but its result may have been sent and lost with the
+      // process while the next one crashed it: charge none, and run each alone so that the next
+      // loss is charged exactly. Nothing is lost or run twice to completion; each is re-queued.
+      line(fmt::format("worker {} held {} jobs ({} queued behind the running one): all re-queued, each to run alone",
+                       w.name, lost.size(), lost.size() - 1));
+      requeue(lost, true);
+    }
   }
 
   // A worker that says it is leaving (--max-jobs) is no death; a job it still held goes back.
@@ -751,10 +870,7 @@ class Coordinator {
     WorkerState w = it->second;
     workers_.erase(it);
     if (!opt_.quiet) line(fmt::format("worker {} left", w.name));
-    if (w.job >= 0 && jobs_[w.job].s == JobState::S::Running && jobs_[w.job].worker == rid) {
-      jobs_[w.job].s = JobState::S::Queued;
-      queue_.push_front(w.job);
-    }
+    requeue(ours_held(w), false);
   }
 
   // --- the loop -----------------------------------------------------------------------------------
@@ -771,50 +887,88 @@ class Coordinator {
     }
     for (const auto& rid : dead)
       worker_dead(rid, fmt::format("silent for {} heartbeats", spec_.dead_after_beats));
-    // Wall-clock limit per job (the worker enforces it too and exits; this catches the rest).
-    for (size_t i = 0; i < jobs_.size(); ++i) {
-      JobState& j = jobs_[i];
-      if (j.s != JobState::S::Running) continue;
-      if (std::chrono::duration<double>(now - j.started).count() <= spec_.job_timeout_s + 2 * spec_.heartbeat_s) continue;
-      std::string rid = j.worker;
-      auto w = workers_.find(rid);
-      if (w != workers_.end()) {
-        w->second.job = -1;
-        w->second.usable = false;
-        if (w->second.local) kill(static_cast<pid_t>(w->second.pid), SIGKILL);
-      }
-      fail_attempt(static_cast<int>(i), fmt::format("timed out after {} s", spec_.job_timeout_s));
+    // Wall-clock limit of each worker's running job, from when it started there (a job waiting in
+    // a worker's queue is not timed). The worker enforces it too and exits; this catches the rest.
+    std::vector<std::string> late;
+    for (const auto& [rid, w] : workers_)
+      if (!w.held.empty() &&
+          std::chrono::duration<double>(now - w.front_started).count() > spec_.job_timeout_s + 2 * spec_.heartbeat_s)
+        late.push_back(rid);
+    for (const auto& rid : late) {
+      WorkerState& w = workers_.at(rid);
+      int front = w.held.front();
+      bool charge = ours(w, front);
+      w.held.pop_front();
+      std::vector<int> behind = ours_held(w);
+      w.held.clear();
+      w.usable = false;
+      if (w.local) kill(static_cast<pid_t>(w.pid), SIGKILL);
+      requeue(behind, false);
+      if (charge) fail_attempt(front, fmt::format("timed out after {} s", spec_.job_timeout_s));
     }
   }
 
+  // How many jobs `w` may hold now.
+  int depth(const WorkerState& w) const {
+    int cap = std::max(1, w.slots);
+    if (opt_.prefetch > 0) return std::min(cap, opt_.prefetch);
+    if (w.job_s < 0) return 1;  // how long its jobs take is not known yet
+    double fit = kLookaheadS / std::max(w.job_s, 1e-6);
+    return std::clamp(1 + static_cast<int>(std::min(fit, 1e6)), 1, std::min(cap, kMaxAutoDepth));
+  }
+
+  // The next job of `q` still queued (entries of jobs dispatched since are skipped); -1 if none.
+  int take(std::deque<int>& q) {
+    while (!q.empty()) {
+      int c = q.front();
+      q.pop_front();
+      if (jobs_[c].s == JobState::S::Queued) return c;
+    }
+    return -1;
+  }
+
+  // Tops every worker up to its depth, one job per worker per pass, so a short queue spreads evenly.
+  // A solo job goes only to a worker holding nothing, and nothing is queued behind it.
   void dispatch() {
-    for (auto& [rid, w] : workers_) {
-      if (!w.usable || w.job >= 0) continue;
-      int idx = -1;
-      while (!queue_.empty()) {
-        int c = queue_.front();
-        queue_.pop_front();
-        if (jobs_[c].s == JobState::S::Queued) {
-          idx = c;
-          break;
+    for (bool progress = true; progress;) {
+      progress = false;
+      for (auto& [rid, w] : workers_) {
+        if (!w.usable || static_cast<int>(w.held.size()) >= depth(w)) continue;
+        bool behind_solo = false;
+        for (int h : w.held) behind_solo = behind_solo || (ours(w, h) && jobs_[h].solo);
+        if (behind_solo) continue;
+        bool from_solo = false;
+        int idx = -1;
+        if (w.held.empty()) {
+          idx = take(solo_queue_);
+          from_solo = idx >= 0;
         }
+        if (idx < 0) idx = take(queue_);
+        if (idx < 0) {
+          if (solo_queue_.empty()) return;
+          continue;
+        }
+        JobState& j = jobs_[idx];
+        proto::Message m = proto::make(proto::Type::Job);
+        m.job = j.job;
+        m.job.attempt = j.failures + 1;
+        m.heartbeat_s = spec_.heartbeat_s;
+        m.dead_beats = spec_.dead_after_beats;
+        auto r = zmqx::send_frames(*router_, {rid, proto::encode(m)});
+        if (r.code != zmqx::Io::Ok) {
+          (from_solo ? solo_queue_ : queue_).push_front(idx);
+          continue;
+        }
+        j.s = JobState::S::Running;
+        j.worker = rid;
+        if (!first_sent_) {
+          first_sent_ = true;
+          oc_.start_s = seconds_since(t0_);
+        }
+        if (w.held.empty()) w.front_started = Clock::now();
+        w.held.push_back(idx);
+        progress = true;
       }
-      if (idx < 0) return;
-      JobState& j = jobs_[idx];
-      proto::Message m = proto::make(proto::Type::Job);
-      m.job = j.job;
-      m.job.attempt = j.failures + 1;
-      m.heartbeat_s = spec_.heartbeat_s;
-      m.dead_beats = spec_.dead_after_beats;
-      auto r = zmqx::send_frames(*router_, {rid, proto::encode(m)});
-      if (r.code != zmqx::Io::Ok) {
-        queue_.push_front(idx);
-        continue;
-      }
-      j.s = JobState::S::Running;
-      j.worker = rid;
-      j.started = Clock::now();
-      w.job = idx;
     }
   }
 
@@ -823,11 +977,16 @@ class Coordinator {
     auto next_beat = Clock::now();
     while (remaining_ > 0 && oc_.exit_code == 0) {
       if (g_interrupted) {
-        int running = 0;
-        for (const auto& j : jobs_) running += j.s == JobState::S::Running;
-        line(fmt::format("interrupted: {} of {} jobs stored, {} running jobs abandoned; run again with --resume to "
+        int running = 0, queued = 0;
+        for (const auto& [rid, w] : workers_) {
+          int n = static_cast<int>(ours_held(w).size());
+          running += n > 0;
+          queued += std::max(0, n - 1);
+        }
+        line(fmt::format("interrupted: {} of {} jobs stored, {} running jobs abandoned{}; run again with --resume to "
                          "finish",
-                         oc_.planned_jobs - remaining_, oc_.planned_jobs, running));
+                         oc_.planned_jobs - remaining_, oc_.planned_jobs, running,
+                         queued ? fmt::format(" ({} more queued on workers)", queued) : ""));
         fatal(130, "interrupted");
         break;
       }
@@ -901,10 +1060,18 @@ class Coordinator {
   std::vector<JobState> jobs_;
   std::map<std::string, int> index_;
   std::deque<int> queue_;
+  std::deque<int> solo_queue_;  // jobs that run alone (JobState::solo), before queue_ on an idle worker
+  struct PendingResult {
+    std::string rid, worker;
+    int idx = 0;
+  };
+  // Checked results not stored yet (flush_results): who sent each, and what to write.
+  std::vector<PendingResult> pending_;
+  std::vector<ResultWrite> pending_writes_;
   int remaining_ = 0, finished_ = 0;
   int failed_routes_ = 0, successes_ = 0;  // of the finished jobs, for the bar
   double ds_sum_ = 0;
-  bool bar_shown_ = false, t0_set_ = false;
+  bool bar_shown_ = false, t0_set_ = false, first_sent_ = false;
   std::map<std::string, WorkerState> workers_;
   std::map<std::string, int> warned_;
   std::map<pid_t, LocalProc> procs_;

@@ -8,21 +8,31 @@
 //   config hash, routes) and only jobs without a result are queued again.
 // - One coordinator per database: an exclusive lock on "<db>.lock" (flock, released by the kernel
 //   even on SIGKILL); a second coordinator fails at once with a one-line error.
-// - Durability: a result is written (Store::put_result, one transaction) before its ack is sent;
-//   a result for a job that already has one is acknowledged and not stored again; a result that
-//   fails the record check counts as a failed attempt.
+// - Durability: a result is written before its ack is sent: the results that arrive together
+//   (one read of the socket, at most 512) are written in ONE transaction (Store::put_result_batch)
+//   and then acknowledged; a result for a job that already has one is acknowledged and not stored
+//   again; a result that fails the record check counts as a failed attempt.
+// - Prefetch: a worker that announces `slots` may hold several jobs (protocol.h); it is sent up to
+//   min(slots, opt.prefetch) of them, or with opt.prefetch = 0 (auto) as many as it finishes in
+//   about 50 ms by its recent job length (one until its first result; long jobs go one at a
+//   time, so the campaign's end is not held up by a job queued behind a long one).
 // - Liveness: heartbeats every spec.heartbeat_s both ways; a worker silent for
-//   spec.dead_after_beats beats is dead and its job re-queued; a job running longer than
-//   spec.job_timeout_s is abandoned (a local worker is killed) and re-queued; every loss is one
-//   failed attempt, and a job with spec.retries failed attempts is stored with the record of
+//   spec.dead_after_beats beats is dead and every job it held is re-queued; a job running longer
+//   than spec.job_timeout_s (counted from when it started, after the worker's previous job: time
+//   in a worker's queue does not count) is abandoned (a local worker is killed) and re-queued,
+//   the jobs queued behind it with no attempt counted. A loss of a worker that held one job is one
+//   failed attempt of that job; a loss of a worker that held several counts none (its last result
+//   may have been lost with it, so which job was running is uncertain) and they run alone from
+//   then on, one per worker with nothing queued behind, so a job that keeps crashing its worker is
+//   charged exactly. A job with spec.retries failed attempts is stored with the record of
 //   hooks.failed_record ("Failed - Simulation crashed") and the campaign goes on.
 // - Local workers: `local_workers` processes of `worker_exe worker --connect ...` are started,
 //   die with the coordinator (PR_SET_PDEATHSIG), are replaced when they die while jobs remain,
 //   and are stopped (stop message, then SIGKILL after a grace period) at the end.
 // - Bad input reported by a worker (error class bad_input, e.g. an unknown sim.* setting) stops
 //   the campaign with exit code 2: retrying cannot help. Finished results stay.
-// - SIGINT / SIGTERM stop cleanly: finished results stay, running jobs are abandoned (they run
-//   again on --resume), exit code 130.
+// - SIGINT / SIGTERM stop cleanly: finished results stay, running and queued jobs are abandoned
+//   (they run again on --resume), exit code 130.
 // - Malformed messages and messages of another protocol version never stop the coordinator; the
 //   sender gets an error message (fatal for a version mismatch) and is not given jobs.
 #pragma once
@@ -59,9 +69,11 @@ struct CoordinatorOptions {
   std::string curve_secret_file;  // CURVE server secret key file; empty = no CURVE
   std::string curve_allowed_dir;  // folder of allowed worker *.pub keys
   bool quiet = false;             // no line per job; only start, problems and the summary
-  // synchronous=FULL: an acknowledged result survives power loss too (fsync per result); false:
+  // synchronous=FULL: an acknowledged result survives power loss too (fsync per commit); false:
   // NORMAL, it survives any process crash (results/store.h StoreOptions).
   bool sync_full = true;
+  // Jobs a worker may hold at once (running + queued), at most what it announces; 0 = auto.
+  int prefetch = 0;
   // A live one-line bar (redrawn with \r; for a terminal) instead of a line per job: done, failed,
   // running, ETA and the running DS / SR. Other lines (workers joining, problems) print above it.
   bool bar = false;
@@ -74,6 +86,7 @@ struct CampaignOutcome {
   int planned_jobs = 0, already_done = 0, stored = 0, failed_jobs = 0, duplicates = 0;
   int worker_deaths = 0, retries = 0;
   double loop_s = 0;    // seconds from starting the workers to the last stored job
+  double start_s = 0;   // of loop_s, seconds until the first job was sent (workers starting)
   std::string message;  // one line when exit_code != 0
 };
 

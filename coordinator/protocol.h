@@ -5,7 +5,10 @@
 // frame holding a JSON object (at the ROUTER it arrives as [routing id, body]). Every body has
 //   "version": kProtocolVersion   and   "type": one of the types below.
 //
-//   ready      worker -> coord   {worker, host, pid, kinds: ["route"], job_id: running job or ""}
+//   ready      worker -> coord   {worker, host, pid, kinds: ["route"], job_id: running job or "",
+//                                 slots (optional): jobs it may hold at once, running + queued;
+//                                 absent = 1 (a worker from before prefetch), queued (optional):
+//                                 the ids it holds queued behind job_id, in the order it runs them}
 //   job        coord  -> worker  {job: {id, kind, suite, route, seed, agent, settings{}, attempt,
 //                                 timeout_s}, heartbeat_s, dead_beats}
 //   heartbeat  both directions   {job_id: running job or "" (worker), heartbeat_s, dead_beats (coord)}
@@ -14,6 +17,7 @@
 //   ack        coord  -> worker  {job_id}: the result is durably stored; the worker may forget it
 //   error      both directions   {job_id (may be ""), class, text, fatal}
 //                                class: protocol | bad_input | unknown_kind | crash | timeout | busy
+//                                (busy: the worker already holds `slots` jobs; the job was not taken)
 //   stop       coord  -> worker  {text}: the campaign is over, exit 0
 //
 // Contract:
@@ -24,6 +28,11 @@
 //   (forward-compatible additions within a version).
 // - Job ids are "<run id>:<route index>": stable across coordinator restarts on the same store,
 //   so a result from a worker that outlived a coordinator can still be matched.
+// - Prefetch (credits): the coordinator keeps at most `slots` jobs outstanding at a worker (sent,
+//   no result or error yet); the worker runs them one at a time in the order they arrived, so the
+//   next job starts without waiting for a round trip. `slots` and `queued` are additions within
+//   version 1: an older coordinator ignores them, and an older worker gets one job at a time.
+//   A job's timeout_s counts from when the worker starts it, not from when it arrived.
 // - A job's `kind` names what to run; only "route" (one route evaluation) exists now. A worker
 //   answers an unknown kind with error class "unknown_kind".
 #pragma once
@@ -42,6 +51,8 @@ namespace cvla::proto {
 constexpr int kProtocolVersion = 1;
 // Bodies above this size are refused before parsing (a route record is a few KiB).
 constexpr size_t kMaxBodyBytes = 16u << 20;
+// The most jobs a worker may announce it holds at once (`slots` in ready).
+constexpr int kMaxSlots = 1024;
 
 enum class Type { Ready, Job, Heartbeat, Result, Ack, Error, Stop };
 
@@ -89,6 +100,8 @@ struct Message {
   std::string worker, host;
   int64_t pid = 0;
   std::vector<std::string> kinds;
+  int slots = 0;                     // jobs it may hold; 0 = not announced (one at a time)
+  std::vector<std::string> queued;   // job ids held behind job_id, in run order
   // job
   Job job;
   // liveness parameters the coordinator imposes (job, heartbeat from the coordinator); 0 = unset
@@ -144,6 +157,8 @@ inline std::string encode(const Message& m) {
       o["pid"] = m.pid;
       o["kinds"] = m.kinds;
       o["job_id"] = m.job_id;
+      if (m.slots > 0) o["slots"] = m.slots;
+      if (!m.queued.empty()) o["queued"] = m.queued;
       break;
     case Type::Job:
       o["job"] = job_to_json(m.job);
@@ -274,6 +289,15 @@ inline Result<Message> decode(std::string_view body) {
           for (const auto& e : *k) {
             if (!e.is_string()) { r.fail("kinds", "an array of strings"); break; }
             m.kinds.push_back(e.get<std::string>());
+          }
+      }
+      r.integer("slots", &m.slots, 1, kMaxSlots, false);
+      if (auto* q = r.get("queued", false)) {
+        if (!q->is_array() || q->size() > static_cast<size_t>(kMaxSlots)) r.fail("queued", "an array of job ids");
+        else
+          for (const auto& e : *q) {
+            if (!e.is_string()) { r.fail("queued", "an array of job ids"); break; }
+            m.queued.push_back(e.get<std::string>());
           }
       }
       break;

@@ -361,6 +361,39 @@ class SqliteStore final : public Store {
     return out;
   }
 
+  Result<std::vector<bool>> put_result_batch(const std::vector<ResultWrite>& batch) override {
+    std::vector<RouteFigures> figs;
+    std::vector<std::string> texts;
+    std::vector<std::vector<uint8_t>> blobs;
+    for (const auto& b : batch) {
+      auto fig = checked_figures(b.run_id, b.route_index, b.record);
+      if (!fig) return fig.status();
+      figs.push_back(std::move(*fig));
+      texts.push_back(dump_text(b.record));
+      blobs.push_back(b.frames.is_null() ? std::vector<uint8_t>{} : nlohmann::json::to_msgpack(b.frames));
+    }
+    Session g(*this);
+    if (Status s = writable(); !s) return s;
+    Txn t(db_);
+    if (!t.begun()) return err(t.begun().message());
+    std::vector<bool> out;
+    for (size_t i = 0; i < batch.size(); ++i) {
+      const ResultWrite& b = batch[i];
+      auto stored = insert_result(b.run_id, b.route_index, texts[i], figs[i], b.attempt);
+      if (!stored) return stored.status();
+      out.push_back(*stored);
+      if (*stored && !b.frames.is_null()) {
+        Stmt& s = stmt(
+            "INSERT INTO frames(run_id, route_index, data) VALUES(?,?,?) "
+            "ON CONFLICT(run_id, route_index) DO NOTHING");
+        s.bind(1, b.run_id).bind(2, b.route_index).bind_blob(3, blobs[i]);
+        if (Status st = s.run(); !st) return err(st.message());
+      }
+    }
+    if (Status st = t.commit(); !st) return err(st.message());
+    return out;
+  }
+
   Status put_frames(const FrameLog& f) override {
     std::vector<uint8_t> blob = nlohmann::json::to_msgpack(f.frames);
     Session g(*this);
@@ -776,6 +809,24 @@ Result<std::vector<bool>> Store::put_results(int64_t run_id, const std::vector<R
   for (const auto& b : batch) {
     auto ok = put_result(run_id, b.route_index, b.record, b.attempt);
     if (!ok) return ok.status();
+    out.push_back(*ok);
+  }
+  return out;
+}
+
+// Without a transaction spanning the batch: one write per element, in order.
+Result<std::vector<bool>> Store::put_result_batch(const std::vector<ResultWrite>& batch) {
+  for (const auto& b : batch) {
+    auto f = route_figures(b.record);
+    if (!f)
+      return Status::error(fmt::format("run {} route {}: {}", b.run_id, b.route_index, f.message()));
+  }
+  std::vector<bool> out;
+  for (const auto& b : batch) {
+    auto ok = put_result(b.run_id, b.route_index, b.record, b.attempt);
+    if (!ok) return ok.status();
+    if (*ok && !b.frames.is_null())
+      if (Status st = put_frames(FrameLog{b.run_id, b.route_index, b.frames}); !st) return st;
     out.push_back(*ok);
   }
   return out;

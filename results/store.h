@@ -72,6 +72,15 @@ struct ResultPut {
   int attempt = 1;
 };
 
+// One element of a batch for put_result_batch(): a result of any run, with its keyframe log.
+struct ResultWrite {
+  int64_t run_id = 0;
+  int route_index = 0;
+  nlohmann::json record;
+  int attempt = 1;
+  nlohmann::json frames;  // null: no keyframe log; stored only when the result is (first log kept)
+};
+
 struct StoredResult {
   int64_t run_id = 0;
   int route_index = 0;
@@ -139,6 +148,11 @@ class Store {
   // the SQLite store writes the batch in ONE transaction (all or nothing; one fsync). Element i
   // is true when stored, false for a duplicate (including a repeat inside the batch).
   virtual Result<std::vector<bool>> put_results(int64_t run_id, const std::vector<ResultPut>& batch);
+  // Results of any runs with their keyframe logs at once (the coordinator groups the results that
+  // arrived together): the SQLite store writes them in ONE transaction, so when this returns every
+  // element is durable (one fsync under synchronous=FULL) and none is when it fails. Element i is
+  // true when stored, false for a duplicate (including a repeat inside the batch).
+  virtual Result<std::vector<bool>> put_result_batch(const std::vector<ResultWrite>& batch);
 };
 
 }  // namespace cvla

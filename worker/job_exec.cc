@@ -4,6 +4,7 @@
 #include <sys/resource.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cstdlib>
 #include <thread>
@@ -16,7 +17,8 @@ namespace cvla {
 namespace {
 
 bool is_hook_key(const std::string& k) {
-  return k.rfind("sim.crash_worker", 0) == 0 || k == "sim.hang_worker" || k == "sim.duplicate_result";
+  return k.rfind("sim.crash_worker", 0) == 0 || k == "sim.hang_worker" || k == "sim.duplicate_result" ||
+         k == "sim.sleep_s";
 }
 
 bool truthy(const std::map<std::string, std::string>& s, const char* key) {
@@ -36,6 +38,7 @@ FaultHooks fault_hooks(const proto::Job& job) {
     h.crash = job.attempt <= std::atoi(it->second.c_str());
   h.hang = truthy(s, "sim.hang_worker");
   h.duplicate_result = truthy(s, "sim.duplicate_result");
+  if (auto it = s.find("sim.sleep_s"); it != s.end()) h.sleep_s = std::max(0.0, std::atof(it->second.c_str()));
   return h;
 }
 
@@ -68,6 +71,7 @@ JobOutcome execute_job(const proto::Job& job, const std::string& cache_dir) {
     std::fflush(stderr);
     for (;;) std::this_thread::sleep_for(std::chrono::hours(1));
   }
+  if (h.sleep_s > 0) std::this_thread::sleep_for(std::chrono::duration<double>(h.sleep_s));
   if (job.kind == "noop") {  // the job's identity in an empty record: no simulation at all
     RouteRecord r;
     r.suite = job.suite;

@@ -15,6 +15,8 @@
 //   sim.crash_worker_attempts=A  ...only while the job's attempt <= A (later attempts run normally)
 //   sim.hang_worker=1            sleep forever instead of running (exercises the job time limit)
 //   sim.duplicate_result=1       the worker sends the result message twice (exercises dedup)
+//   sim.sleep_s=S                sleep S seconds, then run normally (a job of known length, for
+//                                tests of queued jobs and time limits; never inline in the worker)
 #pragma once
 #include <map>
 #include <nlohmann/json.hpp>
@@ -37,6 +39,7 @@ struct FaultHooks {
   bool crash = false;   // abort before running
   bool hang = false;    // sleep forever
   bool duplicate_result = false;
+  double sleep_s = 0;   // sleep this long first
 };
 
 // The hooks that apply to this job (route and attempt filters evaluated).

@@ -5,10 +5,12 @@
 #include <unistd.h>
 #include <zmq.h>
 
+#include <algorithm>
 #include <atomic>
 #include <chrono>
 #include <cstdlib>
 #include <cstring>
+#include <deque>
 #include <iostream>
 #include <map>
 #include <memory>
@@ -114,6 +116,8 @@ int run_worker(const WorkerOptions& opt, const JobRunner& runner, std::string* e
   auto last_ready = Clock::now() - std::chrono::hours(1);
   bool heard = false, silent = false, need_ready = true, handshake_ok = false;
   std::unique_ptr<Running> run;
+  std::deque<proto::Job> waiting;  // prefetched jobs behind `run`, in arrival order
+  const int slots = std::clamp(opt.max_jobs > 0 ? std::min(opt.slots, opt.max_jobs) : opt.slots, 1, proto::kMaxSlots);
   struct Unacked {
     std::string body;
     Clock::time_point sent;
@@ -153,6 +157,8 @@ int run_worker(const WorkerOptions& opt, const JobRunner& runner, std::string* e
       r.pid = getpid();
       r.kinds = {"route", "noop"};
       r.job_id = run ? run->job.id : "";
+      r.slots = slots;
+      for (const auto& q : waiting) r.queued.push_back(q.id);
       last_ready = Clock::now();
       if (send(r)) {
         need_ready = false;
@@ -217,32 +223,14 @@ int run_worker(const WorkerOptions& opt, const JobRunner& runner, std::string* e
         if (m->dead_beats > 0) dead_beats = m->dead_beats;
         switch (m->type) {
           case proto::Type::Job: {
-            if (run) {
-              send(proto::make_error(m->job.id, "busy", "already running job " + run->job.id, false));
+            size_t held = waiting.size() + (run ? 1 : 0);
+            if (held >= static_cast<size_t>(slots)) {
+              send(proto::make_error(m->job.id, "busy",
+                                     fmt::format("already holding {} job{} (slots {})", held, held == 1 ? "" : "s", slots),
+                                     false));
               break;
             }
-            run = std::make_unique<Running>();
-            run->job = m->job;
-            run->done = std::make_shared<std::atomic<bool>>(false);
-            run->outcome = std::make_shared<JobOutcome>();
-            run->started = Clock::now();
-            say(fmt::format("job {} ({} {} route {} seed {} attempt {})", m->job.id, m->job.kind, m->job.suite,
-                            m->job.route, m->job.seed, m->job.attempt));
-            auto done = run->done;
-            auto out = run->outcome;
-            proto::Job job = m->job;
-            if (job.kind == "noop") {  // no simulation: answer inline, no thread
-              *out = runner(job);
-              done->store(true);
-              break;
-            }
-            run->thread = std::thread([done, out, job, &runner, wake] {
-              *out = runner(job);
-              done->store(true);
-              uint64_t one = 1;
-              if (wake >= 0 && write(wake, &one, sizeof one) < 0) {
-              }  // the poll timeout picks the job up anyway
-            });
+            waiting.push_back(m->job);
             break;
           }
           case proto::Type::Ack:
@@ -266,30 +254,60 @@ int run_worker(const WorkerOptions& opt, const JobRunner& runner, std::string* e
         }
       }
     }
-    if (run && run->done->load()) {
-      if (run->thread.joinable()) run->thread.join();
-      JobOutcome o = *run->outcome;
-      const proto::Job job = run->job;
-      run.reset();
-      ++jobs_done;
-      if (o.ok) {
-        proto::Message res = proto::make(proto::Type::Result);
-        res.job_id = job.id;
-        res.record = o.record;
-        res.frames = o.frames;
-        std::string body = proto::encode(res);
-        unacked[job.id] = Unacked{body, Clock::now()};
-        send_body(body);
-        if (fault_hooks(job).duplicate_result) {
-          say("fault hook sim.duplicate_result: sending the result twice");
+    // Finish the running job, start the next queued one; no-op jobs run inline, several per pass.
+    while (true) {
+      if (run && run->done->load()) {
+        if (run->thread.joinable()) run->thread.join();
+        JobOutcome o = std::move(*run->outcome);
+        const proto::Job job = run->job;
+        run.reset();
+        ++jobs_done;
+        if (o.ok) {
+          std::string status = o.record.value("status", std::string("?"));
+          double ds = o.record.contains("scores") ? o.record["scores"].value("score_composed", 0.0) : 0.0;
+          proto::Message res = proto::make(proto::Type::Result);
+          res.job_id = job.id;
+          res.record = std::move(o.record);
+          res.frames = std::move(o.frames);
+          std::string body = proto::encode(res);
+          unacked[job.id] = Unacked{body, Clock::now()};
           send_body(body);
+          if (fault_hooks(job).duplicate_result) {
+            say("fault hook sim.duplicate_result: sending the result twice");
+            send_body(body);
+          }
+          say(fmt::format("job {} -> {} DS {:.2f} in {:.2f} s", job.id, status, ds, o.wall_s));
+        } else {
+          send(proto::make_error(job.id, o.error_class, o.text, false));
+          say(fmt::format("job {} -> error {}: {}", job.id, o.error_class, o.text));
         }
-        say(fmt::format("job {} -> {} DS {:.2f} in {:.2f} s", job.id, o.record.value("status", std::string("?")),
-                        o.record.contains("scores") ? o.record["scores"].value("score_composed", 0.0) : 0.0, o.wall_s));
-      } else {
-        send(proto::make_error(job.id, o.error_class, o.text, false));
-        say(fmt::format("job {} -> error {}: {}", job.id, o.error_class, o.text));
       }
+      if (run || waiting.empty() || (opt.max_jobs > 0 && jobs_done >= opt.max_jobs)) break;
+      run = std::make_unique<Running>();
+      run->job = waiting.front();
+      waiting.pop_front();
+      run->done = std::make_shared<std::atomic<bool>>(false);
+      run->outcome = std::make_shared<JobOutcome>();
+      run->started = Clock::now();  // the time limit counts from here, not from arrival
+      const proto::Job& job = run->job;
+      say(fmt::format("job {} ({} {} route {} seed {} attempt {}){}", job.id, job.kind, job.suite, job.route, job.seed,
+                      job.attempt, waiting.empty() ? "" : fmt::format(", {} queued behind it", waiting.size())));
+      auto done = run->done;
+      auto out = run->outcome;
+      FaultHooks hooks = fault_hooks(job);
+      if (job.kind == "noop" && !hooks.hang && hooks.sleep_s <= 0) {  // no simulation: inline, no thread
+        *out = runner(job);
+        done->store(true);
+        continue;
+      }
+      run->thread = std::thread([done, out, job, &runner, wake] {
+        *out = runner(job);
+        done->store(true);
+        uint64_t one = 1;
+        if (wake >= 0 && write(wake, &one, sizeof one) < 0) {
+        }  // the poll timeout picks the job up anyway
+      });
+      break;
     }
     if (run && run->job.timeout_s > 0 && since(run->started) > run->job.timeout_s) {
       std::string why = fmt::format("job {} ran past its {} s limit", run->job.id, run->job.timeout_s);

@@ -10,7 +10,12 @@
 //   result survives a coordinator restart; the coordinator stores duplicates once.
 // - A job running longer than its timeout_s: the worker reports error class "timeout" and exits
 //   with code 4 (the job thread cannot be cancelled; a launcher starts a fresh worker).
-// - A job that arrives while one runs is answered with error class "busy".
+// - Prefetch: `ready` announces `slots`, the jobs it may hold at once (running + queued); jobs
+//   that arrive while one runs wait in a queue and run one at a time in arrival order. Each job's
+//   time limit counts from when it starts running. `ready` also names the queued jobs, so a
+//   restarted coordinator can adopt them. A job that arrives while `slots` are held is answered
+//   with error class "busy". `stop`, a fatal error or a time limit abandon the queued jobs too
+//   (the coordinator re-queues what it has no result for).
 // - `stop` from the coordinator: exit 0. A fatal `error` (protocol version, refused): exit 2.
 //   CURVE authentication refused by the coordinator: exit 3 with a one-line reason.
 // - idle_exit_s > 0: exit 0 after that long without hearing from any coordinator.
@@ -33,6 +38,9 @@ struct WorkerOptions {
   std::string curve_secret_file, curve_server_file;
   double idle_exit_s = 0;
   int max_jobs = 0;           // exit 0 after this many jobs (0 = no limit)
+  // Jobs held at once (running + queued); 1 = no prefetch. With max_jobs, at most max_jobs.
+  int slots = kDefaultSlots;
+  static constexpr int kDefaultSlots = 32;
   std::ostream* log = nullptr;  // one line per event (default std::cerr)
 };
 

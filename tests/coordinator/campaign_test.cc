@@ -6,10 +6,12 @@
 
 #include <optional>
 #include <random>
+#include <set>
 
 #include "coordinator/protocol.h"
 #include "coordinator/zmq_skin.h"
 #include "results/store.h"
+#include "worker/job_exec.h"
 #include "tests/coordinator/proc_util.h"
 
 namespace cvla {
@@ -112,8 +114,9 @@ TEST(Campaign, BadSpecIsRefusedWithOneLineNamingFileAndKey) {
   EXPECT_EQ(c.output(), "criticvla: " + spec + ":6: sweep.speed: empty list (a sweep axis needs at least one value)\n");
 }
 
-TEST(Campaign, CrashingWorkerIsReplacedAndItsJobStoredAsSimulationCrashedAfterRetries) {
-  std::string dir = temp_dir("crash");
+// `extra`: more `campaign run` options (--prefetch: workers holding several jobs when one crashes).
+void crashing_worker_campaign(const std::string& tag, std::vector<std::string> extra) {
+  std::string dir = temp_dir(tag);
   std::string spec = dir + "/crash.toml", db = dir + "/crash.db";
   // Variant "crashy": route 2 aborts the worker on every attempt. Variant "flaky": route 4 aborts
   // on its first attempt only, then succeeds. Everything else runs normally.
@@ -122,7 +125,8 @@ TEST(Campaign, CrashingWorkerIsReplacedAndItsJobStoredAsSimulationCrashedAfterRe
              "[[variant]]\nname = \"crashy\"\nsettings = { \"sim.crash_worker\" = 1, \"sim.crash_worker_route\" = 2 }\n"
              "[[variant]]\nname = \"flaky\"\n"
              "settings = { \"sim.crash_worker\" = 1, \"sim.crash_worker_route\" = 4, \"sim.crash_worker_attempts\" = 1 }\n");
-  Proc c(run_args(spec, db, {"--workers", "2"}), dir + "/out.txt");
+  extra.insert(extra.begin(), {"--workers", "2"});
+  Proc c(run_args(spec, db, extra), dir + "/out.txt");
   ASSERT_EQ(c.wait(300), 0) << c.output();
   std::string out = c.output();
   EXPECT_NE(out.find("re-queued (attempt 2 of 3)"), std::string::npos) << out;
@@ -145,6 +149,17 @@ TEST(Campaign, CrashingWorkerIsReplacedAndItsJobStoredAsSimulationCrashedAfterRe
     EXPECT_NE(s.results[k][0]["status"], "Failed - Simulation crashed") << k;
   // The aborts happened in worker processes (their log), not in the coordinator.
   EXPECT_NE(testing::read_text(db + ".workers.log").find("fault hook sim.crash_worker"), std::string::npos);
+}
+
+TEST(Campaign, CrashingWorkerIsReplacedAndItsJobStoredAsSimulationCrashedAfterRetries) {
+  crashing_worker_campaign("crash", {});
+}
+
+// Each worker holds three jobs, so a crash loses queued jobs too: they are re-queued without an
+// attempt counted, and the crashing job, run alone from then on, is charged exactly: the same
+// stored outcome as one job at a time (retries, "Failed - Simulation crashed", attempt numbers).
+TEST(Campaign, CrashingWorkerHoldingQueuedJobsGivesTheSameOutcome) {
+  crashing_worker_campaign("crashpf", {"--prefetch", "3"});
 }
 
 TEST(Campaign, WorkersKilledAtRandomMomentsChangeNothing) {
@@ -172,6 +187,66 @@ TEST(Campaign, WorkersKilledAtRandomMomentsChangeNothing) {
   expect_exactly_once(a, 12);
   expect_exactly_once(b, 12);
   expect_same_records(a, b);
+}
+
+// Workers that hold several jobs (--prefetch 4: one running, up to three queued) killed with
+// SIGKILL: every job they held is re-queued, none is lost, none is stored twice, and the records
+// are those of an undisturbed run.
+TEST(Campaign, WorkersKilledHoldingQueuedJobsLoseNoneAndDuplicateNone) {
+  std::string dir = temp_dir("qkill");
+  std::string spec = determinism_spec(dir, "det", "routes = [0, 1, 2, 3, 4, 5, 6, 7]\n", "[0]");
+  Proc ref(run_args(spec, dir + "/ref.db", {"--workers", "2"}), dir + "/ref.txt");
+  ASSERT_EQ(ref.wait(300), 0) << ref.output();
+  Proc c(run_args(spec, dir + "/kill.db", {"--workers", "2", "--prefetch", "4"}), dir + "/kill.txt");
+  std::mt19937 rng(11);
+  int kills = 0;
+  // At the 1st result the worker that sent it still holds three or four of the eight jobs: kill
+  // every worker then, and one at random after the 3rd result.
+  for (int after : {1, 3}) {
+    if (!c.wait_for("] default seed", 120, after)) break;
+    auto kids = children_of(c.pid());
+    if (kids.empty()) continue;
+    if (after == 1)
+      for (pid_t k : kids) ::kill(k, SIGKILL);
+    else
+      ::kill(kids[rng() % kids.size()], SIGKILL);
+    ++kills;
+  }
+  ASSERT_EQ(c.wait(300), 0) << c.output();
+  EXPECT_GE(kills, 1) << c.output();
+  std::string out = c.output();
+  EXPECT_NE(out.find("lost: process"), std::string::npos) << out;
+  EXPECT_NE(out.find("queued behind the running one): all re-queued"), std::string::npos) << out;
+  auto a = read_campaign(dir + "/ref.db", "det"), b = read_campaign(dir + "/kill.db", "det");
+  expect_exactly_once(a, 8);
+  expect_exactly_once(b, 8);
+  expect_same_records(a, b);
+}
+
+// One worker holds all six jobs of 0.8 s each (sim.sleep_s) under a 2 s limit: the last waits
+// about 4 s in the worker's queue, yet nothing times out, because a job's limit starts when it
+// starts running.
+TEST(Campaign, QueuedJobsTimeLimitStartsWhenItStartsRunning) {
+  std::string dir = temp_dir("qtime");
+  std::string spec = dir + "/q.toml", db = dir + "/q.db";
+  write_text(spec, "name = \"q\"\nsuite = \"smoke\"\nroutes = [0, 1, 2, 3, 4, 5]\nseeds = [0]\nagent = \"cruise\"\n"
+                   "kind = \"noop\"\nretries = 1\njob_timeout_s = 2\nheartbeat_s = 0.25\n"
+                   "[settings]\n\"sim.sleep_s\" = 0.8\n");
+  Proc c(run_args(spec, db, {"--workers", "1", "--prefetch", "6"}), dir + "/out.txt");
+  ASSERT_EQ(c.wait(300), 0) << c.output();
+  std::string out = c.output();
+  EXPECT_NE(out.find("worker local-0 joined"), std::string::npos) << out;
+  EXPECT_NE(out.find(", 32 slots)"), std::string::npos) << out;
+  EXPECT_NE(out.find("; 0 retries;"), std::string::npos) << out;
+  EXPECT_EQ(out.find("timed out"), std::string::npos) << out;
+  EXPECT_EQ(out.find("limit"), std::string::npos) << out;
+  // The worker held the jobs at once: later ones started with others queued behind them.
+  std::string log = testing::read_text(db + ".workers.log");
+  EXPECT_NE(log.find("queued behind it"), std::string::npos) << log;
+  EXPECT_EQ(log.find("past its"), std::string::npos) << log;
+  auto s = read_campaign(db, "q");
+  expect_exactly_once(s, 6);
+  for (const auto& [k, recs] : s.results) EXPECT_EQ(recs[0]["status"], "Perfect") << k;
 }
 
 TEST(Campaign, CoordinatorKilledMidCampaignResumesWithEachJobOnce) {
@@ -365,6 +440,36 @@ TEST(Campaign, CurveAdmitsAnAllowedWorkerAndRefusesAnUnknownKey) {
   expect_exactly_once(read_campaign(db, "smoke_quick"), 5);
 }
 
+// Helpers for tests that speak the protocol themselves.
+// The next message other than a heartbeat, or nothing within timeout_s.
+std::optional<proto::Message> recv_msg(zmq::socket_t& s, double timeout_s) {
+  auto end = std::chrono::steady_clock::now() + std::chrono::duration<double>(timeout_s);
+  while (std::chrono::steady_clock::now() < end) {
+    if (!zmqx::wait_readable({&s}, 50)[0]) continue;
+    auto r = zmqx::try_recv(s);
+    if (r.code != zmqx::Io::Ok || r.frames.size() != 1) continue;
+    auto m = proto::decode(r.frames[0]);
+    if (m && m->type != proto::Type::Heartbeat) return *m;
+  }
+  return std::nullopt;
+}
+
+void send_msg(zmq::socket_t& s, const proto::Message& m) {
+  while (zmqx::send_frames(s, {proto::encode(m)}).code == zmqx::Io::WouldBlock)
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+}
+
+// `slots` 0: a ready as a worker from before prefetch sends it (no slots field).
+proto::Message ready(const std::string& name, int slots = 0, std::vector<std::string> kinds = {"route"}) {
+  proto::Message r = proto::make(proto::Type::Ready);
+  r.worker = name;
+  r.host = "test";
+  r.pid = 1;
+  r.kinds = std::move(kinds);
+  r.slots = slots;
+  return r;
+}
+
 // The test speaks the protocol itself: malformed bodies and another protocol version are refused
 // without harm, and a result sent twice is acknowledged twice and stored once.
 TEST(Campaign, ProtocolLevelWorkerMalformedVersionAndDuplicateResults) {
@@ -382,29 +487,6 @@ TEST(Campaign, ProtocolLevelWorkerMalformedVersionAndDuplicateResults) {
     s->set(zmq::sockopt::linger, 0);
     s->connect(ep);
     return s;
-  };
-  auto recv_msg = [](zmq::socket_t& s, double timeout_s) -> std::optional<proto::Message> {
-    auto end = std::chrono::steady_clock::now() + std::chrono::duration<double>(timeout_s);
-    while (std::chrono::steady_clock::now() < end) {
-      if (!zmqx::wait_readable({&s}, 50)[0]) continue;
-      auto r = zmqx::try_recv(s);
-      if (r.code != zmqx::Io::Ok || r.frames.size() != 1) continue;
-      auto m = proto::decode(r.frames[0]);
-      if (m && m->type != proto::Type::Heartbeat) return *m;
-    }
-    return std::nullopt;
-  };
-  auto send_msg = [](zmq::socket_t& s, const proto::Message& m) {
-    while (zmqx::send_frames(s, {proto::encode(m)}).code == zmqx::Io::WouldBlock)
-      std::this_thread::sleep_for(std::chrono::milliseconds(10));
-  };
-  auto ready = [](const std::string& name) {
-    proto::Message r = proto::make(proto::Type::Ready);
-    r.worker = name;
-    r.host = "test";
-    r.pid = 1;
-    r.kinds = {"route"};
-    return r;
   };
 
   // Garbage: an error comes back, the coordinator keeps going.
@@ -430,8 +512,10 @@ TEST(Campaign, ProtocolLevelWorkerMalformedVersionAndDuplicateResults) {
   auto w = dealer("tester");
   send_msg(*w, ready("tester"));
   int acks = 0;
+  std::optional<proto::Message> next;  // the next job may come before the duplicate's ack
   for (int n = 0; n < 2; ++n) {
-    auto job = recv_msg(*w, 60);
+    auto job = next ? next : recv_msg(*w, 60);
+    next.reset();
     ASSERT_TRUE(job) << c.output();
     ASSERT_EQ(job->type, proto::Type::Job);
     std::string rec_path = dir + "/rec.json";
@@ -450,6 +534,11 @@ TEST(Campaign, ProtocolLevelWorkerMalformedVersionAndDuplicateResults) {
       auto ack = recv_msg(*w, 30);
       ASSERT_TRUE(ack) << c.output();
       if (ack->type == proto::Type::Stop) break;
+      if (ack->type == proto::Type::Job && !next) {  // one job at a time: only after this one's result
+        next = ack;
+        --a;
+        continue;
+      }
       EXPECT_EQ(ack->type, proto::Type::Ack);
       EXPECT_EQ(ack->job_id, job->job.id);
       ++acks;
@@ -463,6 +552,74 @@ TEST(Campaign, ProtocolLevelWorkerMalformedVersionAndDuplicateResults) {
   EXPECT_EQ(e2->job_id, "");
   auto s = read_campaign(db, "p");
   expect_exactly_once(s, 2);
+}
+
+// Credits, spoken by the test: with --prefetch 4, a worker that announces no slots (protocol
+// version 1 before prefetch) is sent one job at a time; one that announces 3 slots is sent three
+// before it answers any, and never a fourth while it holds three. Every job is stored once.
+TEST(Campaign, ProtocolLevelWorkerGetsAsManyJobsAsItsSlots) {
+  std::string dir = temp_dir("credits");
+  std::string spec = dir + "/c.toml", db = dir + "/c.db";
+  write_text(spec, "name = \"c\"\nsuite = \"smoke\"\nroutes = [0, 1, 2, 3, 4, 5, 6, 7]\nseeds = [0]\n"
+                   "agent = \"cruise\"\nkind = \"noop\"\ndead_after_beats = 60\n");
+  Proc c(run_args(spec, db, {"--workers", "0", "--bind", "tcp://127.0.0.1:*", "--prefetch", "4"}), dir + "/coord.txt");
+  ASSERT_TRUE(c.wait_for("listening on tcp://127.0.0.1:", 60)) << c.output();
+  std::string ep = bound_endpoint(c.output());
+  zmq::context_t ctx(1);
+  auto dealer = [&](const std::string& id) {
+    auto s = std::make_unique<zmq::socket_t>(ctx, zmq::socket_type::dealer);
+    s->set(zmq::sockopt::routing_id, id);
+    s->set(zmq::sockopt::linger, 0);
+    s->connect(ep);
+    return s;
+  };
+  auto answer = [&](zmq::socket_t& s, const proto::Message& job) {
+    auto o = cvla::execute_job(job.job);  // a noop job: its record, no simulation
+    ASSERT_TRUE(o.ok) << o.text;
+    proto::Message res = proto::make(proto::Type::Result);
+    res.job_id = job.job.id;
+    res.record = o.record;
+    send_msg(s, res);
+  };
+
+  auto old = dealer("old");
+  send_msg(*old, ready("old", 0, {"noop"}));
+  auto first = recv_msg(*old, 60);
+  ASSERT_TRUE(first) << c.output();
+  ASSERT_EQ(first->type, proto::Type::Job);
+  EXPECT_FALSE(recv_msg(*old, 1.0)) << "a worker without slots holds one job";
+
+  auto pf = dealer("prefetching");
+  send_msg(*pf, ready("prefetching", 3, {"noop"}));
+  std::vector<proto::Message> held;
+  for (int n = 0; n < 3; ++n) {
+    auto m = recv_msg(*pf, 60);
+    ASSERT_TRUE(m) << c.output();
+    ASSERT_EQ(m->type, proto::Type::Job);
+    held.push_back(*m);
+  }
+  EXPECT_FALSE(recv_msg(*pf, 1.0)) << "never more than its 3 slots";
+  EXPECT_NE(held[0].job.id, held[1].job.id);
+  EXPECT_NE(held[1].job.id, held[2].job.id);
+
+  // Answer everything until the campaign ends: each answer frees a slot for the next job.
+  answer(*old, *first);
+  for (const auto& m : held) answer(*pf, m);
+  std::set<std::string> acked;
+  int stops = 0;
+  for (int round = 0; round < 200 && stops < 2; ++round) {
+    for (zmq::socket_t* s : {old.get(), pf.get()}) {
+      auto m = recv_msg(*s, 0.1);
+      if (!m) continue;
+      if (m->type == proto::Type::Job) answer(*s, *m);
+      else if (m->type == proto::Type::Ack) acked.insert(m->job_id);
+      else if (m->type == proto::Type::Stop) ++stops;
+    }
+  }
+  ASSERT_EQ(c.wait(60), 0) << c.output();
+  EXPECT_EQ(acked.size(), 8u);
+  EXPECT_NE(c.output().find("worker prefetching joined (host test, pid 1, 3 slots)"), std::string::npos) << c.output();
+  expect_exactly_once(read_campaign(db, "c"), 8);
 }
 
 }  // namespace

@@ -20,6 +20,8 @@ Message sample(Type t) {
       m.pid = 4242;
       m.kinds = {"route"};
       m.job_id = "7:3";
+      m.slots = 8;
+      m.queued = {"7:4", "7:5"};
       break;
     case Type::Job:
       m.job.id = "7:3";
@@ -71,6 +73,8 @@ TEST(Protocol, EveryTypeRoundTrips) {
     EXPECT_EQ(d->host, m.host);
     EXPECT_EQ(d->pid, m.pid);
     EXPECT_EQ(d->kinds, m.kinds);
+    EXPECT_EQ(d->slots, m.slots);
+    EXPECT_EQ(d->queued, m.queued);
     if (t == Type::Job) {
       EXPECT_TRUE(d->job == m.job);
     }
@@ -117,6 +121,9 @@ TEST(Protocol, MalformedBodiesGiveOneLineNamingTheField) {
       {R"({"version":1,"type":7})", "field 'type': expected a string"},
       {R"({"version":1,"type":"ready","worker":"w","host":"h","pid":-3,"kinds":["route"]})", "field 'pid'"},
       {R"({"version":1,"type":"ready","worker":"w","host":"h","pid":3,"kinds":"route"})", "field 'kinds'"},
+      {R"({"version":1,"type":"ready","worker":"w","host":"h","pid":3,"kinds":["route"],"slots":0})", "field 'slots'"},
+      {R"({"version":1,"type":"ready","worker":"w","host":"h","pid":3,"kinds":["route"],"slots":2.5})", "field 'slots'"},
+      {R"({"version":1,"type":"ready","worker":"w","host":"h","pid":3,"kinds":["route"],"queued":[1]})", "field 'queued'"},
       {R"({"version":1,"type":"job"})", "missing field 'job'"},
       {R"({"version":1,"type":"job","job":[]})", "field 'job': expected an object"},
       {R"({"version":1,"type":"job","job":{"id":"1:2","kind":"route","suite":"smoke","route":2,"seed":-1,"agent":"cruise","settings":{},"attempt":1,"timeout_s":1}})",
@@ -139,6 +146,18 @@ TEST(Protocol, MalformedBodiesGiveOneLineNamingTheField) {
   auto j = nlohmann::json::parse(encode(sample(Type::Ack)));
   j["future_field"] = {1, 2, 3};
   EXPECT_TRUE(decode(j.dump()));
+}
+
+// A version-1 worker from before prefetch announces no slots: it decodes as 0 (one job at a
+// time), and a ready without slots encodes without the field, as such a worker sends it.
+TEST(Protocol, ReadyWithoutSlotsIsAWorkerOfOneJobAtATime) {
+  auto d = decode(R"({"version":1,"type":"ready","worker":"w","host":"h","pid":3,"kinds":["route"],"job_id":""})");
+  ASSERT_TRUE(d) << d.message();
+  EXPECT_EQ(d->slots, 0);
+  EXPECT_TRUE(d->queued.empty());
+  auto j = nlohmann::json::parse(encode(*d));
+  EXPECT_FALSE(j.contains("slots"));
+  EXPECT_FALSE(j.contains("queued"));
 }
 
 TEST(Protocol, DecoderSurvivesRandomAndMutatedInput) {

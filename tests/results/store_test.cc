@@ -234,6 +234,36 @@ TEST(Store, BatchIsAllOrNothing) {
   EXPECT_EQ(s->pending_jobs(1)->size(), 1u);
 }
 
+// The coordinator's batch: results of several runs with their keyframe logs in one transaction;
+// duplicates (stored before, or twice in the batch) are false and keep the first log.
+TEST(Store, ResultBatchAcrossRunsWithFramesIsAllOrNothing) {
+  TempDir t;
+  auto s = open_rw(t.file("r.db"));
+  int64_t cid = make_campaign(*s);
+  int64_t a = make_run(*s, cid, {0, 1, 2}), b = make_run(*s, cid, {0, 1}, 8);
+  ASSERT_TRUE(*s->put_result(a, 0, record(rec(0)), 1));
+  nlohmann::json f1 = {{"version", 1}, {"n", 1}}, f2 = {{"version", 1}, {"n", 2}};
+  std::vector<ResultWrite> batch = {{a, 1, record(rec(1)), 1, f1},
+                                    {b, 0, record(rec(0)), 1, nullptr},
+                                    {a, 0, record(rec(0)), 2, f2},
+                                    {b, 1, record(rec(1)), 1, f1},
+                                    {b, 1, record(rec(1, 50)), 2, f2}};
+  auto ok = s->put_result_batch(batch);
+  ASSERT_TRUE(ok.is_ok()) << ok.message();
+  EXPECT_EQ(*ok, std::vector<bool>({true, true, false, true, false}));
+  EXPECT_EQ(s->results(a)->size(), 2u);
+  EXPECT_EQ(s->results(b)->size(), 2u);
+  EXPECT_EQ((*s->frames(a, 1))->frames["n"], 1);
+  EXPECT_FALSE(s->frames(a, 0)->has_value());  // its result was a duplicate: no log from it
+  EXPECT_FALSE(s->frames(b, 0)->has_value());
+  EXPECT_EQ((*s->frames(b, 1))->frames["n"], 1);  // the first log is kept
+  // One unplanned route and nothing of the batch is written.
+  std::vector<ResultWrite> bad = {{a, 2, record(rec(2)), 1, f1}, {b, 7, record(rec(7)), 1, nullptr}};
+  EXPECT_NE(s->put_result_batch(bad).message().find("no planned route 7"), std::string::npos);
+  EXPECT_EQ(s->results(a)->size(), 2u);
+  EXPECT_FALSE(s->frames(a, 2)->has_value());
+}
+
 TEST(Store, InvalidUtf8InARecordIsStoredNotThrown) {
   TempDir t;
   auto s = open_rw(t.file("r.db"));
