@@ -551,16 +551,14 @@ class Coordinator {
       if (ours(w, idx) && std::find(named.begin(), named.end(), jobs_[idx].job.id) == named.end()) missing.push_back(idx);
     int old_front = w.held.empty() ? -1 : w.held.front();
     bool single = w.held.size() == 1;
+    // Every job it names takes one of its slots, even one stored meanwhile or running elsewhere
+    // (not ours: never charged, and dropped when its result comes), so we never send into "busy".
     std::deque<int> held;
     for (const auto& id : named) {
       auto it = index_.find(id);
-      if (it == index_.end()) continue;
-      int idx = it->second;
-      if (std::find(w.held.begin(), w.held.end(), idx) != w.held.end()) {
-        if (ours(w, idx) && std::find(held.begin(), held.end(), idx) == held.end()) held.push_back(idx);
-      } else if (int a = adoptable(w, id); a >= 0) {
-        held.push_back(a);
-      }
+      if (it == index_.end() || std::find(held.begin(), held.end(), it->second) != held.end()) continue;
+      adoptable(w, id);  // a queued job it holds is its own again
+      held.push_back(it->second);
     }
     w.held = held;
     if (w.held.empty() || w.held.front() != old_front) w.front_started = Clock::now();
