@@ -11,22 +11,12 @@
 #include "engine/model/engine.h"
 #include "engine/model/tokenizer.h"
 #include "engine/model/vla.h"
+#include "tests/tiny_model.h"
 
 namespace cvla::model {
 namespace {
 
-// A small architecture so the tests run in seconds on one core.
-ModelConfig small_config() {
-  ModelConfig c;
-  c.image_height = 32, c.image_width = 64;
-  c.conv_channels = {8, 16};
-  c.d_model = 32, c.n_heads = 2, c.n_layers = 2, c.d_ff = 64;
-  c.state_hidden = 32, c.head_hidden = 32;
-  c.lora_rank = 4, c.lora_alpha = 8;
-  c.enc_hidden1 = 32, c.enc_hidden2 = 64, c.adaptor_hidden = 32;
-  EXPECT_TRUE(c.finalize());
-  return c;
-}
+ModelConfig small_config() { return cvla::testing::tiny_model_config(); }
 
 SensorFrame make_frame(uint64_t seed, int width = 256, int height = 128) {
   std::mt19937_64 rng(seed);
@@ -41,7 +31,7 @@ SensorFrame make_frame(uint64_t seed, int width = 256, int height = 128) {
 }
 
 std::string tmp_path(const std::string& name) {
-  return testing::TempDir() + "/cvla_model_" + name + "_" + std::to_string(::getpid());
+  return ::testing::TempDir() + "/cvla_model_" + name + "_" + std::to_string(::getpid());
 }
 
 // Gives LoRA non-zero B so the critic path differs from the plain backbone.

@@ -7,6 +7,7 @@
 #include "engine/criticdrive/synthetic.h"
 #include "engine/model/engine.h"
 #include "engine/train/theorem.h"
+#include "tests/tiny_model.h"
 
 namespace cvla::train {
 namespace {
@@ -78,15 +79,7 @@ TEST(Theorem, NearestTrainingActionEqualsBruteForce) {
 }
 
 TEST(Theorem, WholeAnalysisOnATinyModel) {
-  model::ModelConfig c;
-  c.image_height = 32, c.image_width = 64;
-  c.conv_channels = {8, 16};
-  c.d_model = 32, c.n_heads = 2, c.n_layers = 2, c.d_ff = 64;
-  c.state_hidden = 32, c.head_hidden = 32;
-  c.lora_rank = 4, c.lora_alpha = 8;
-  c.enc_hidden1 = 32, c.enc_hidden2 = 64, c.adaptor_hidden = 32;
-  ASSERT_TRUE(c.finalize());
-  auto engine = model::Engine::create(c, 3);
+  auto engine = model::Engine::create(cvla::testing::tiny_model_config(), 3);
   ASSERT_TRUE(engine);
   auto frame = [](int64_t i, bool with_actions) -> Result<TheoremFrame> {
     TheoremFrame f;
