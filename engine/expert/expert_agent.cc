@@ -101,6 +101,8 @@ Status ExpertAgent::setup(const AgentContext& ctx) {
   gap_taken_ = -1.0;
   brisk_ = false;
   junction_ahead_ = false;
+  creep_entry_ = -1.0;
+  creep_front_ = 0.0;
   shifter_.reset();
   controller_.reset();
   return Status::ok();
@@ -347,17 +349,28 @@ Result<AgentOutput> ExpertAgent::step(const SensorFrame& frame, const Privileged
   // --- 5. Junction conflict check: do not enter while a forecast conflict exists. ---
   if (settings_.junction_check) {
     // In the junction once our centre is; before that the check runs (a car that starts with its
-    // nose in a junction, pulling out of a parking spot, still looks before it goes).
+    // nose in a junction, pulling out of a parking spot, still looks before it goes). Waiting at
+    // the first conflict zone inside the junction, it runs until we are past that point.
+    // Route s <-> path s (the same offset along the unshifted stretch around us).
+    auto route_s_of = [&](double ps) {
+      const size_t i = path.index_at(ps);
+      return path.route_s(i) + (ps - path.s(i));
+    };
     size_t i_centre = path.index_at(s_ego);
     size_t i_entry = path.size();
     bool inside = path.in_junction(i_centre);
-    if (!inside)
+    if (!inside) {
       for (size_t i = i_centre; i < path.size(); ++i)
         if (path.in_junction(i)) {
           i_entry = i;
           break;
         }
-    if (!inside && i_entry < path.size() && path.s(i_entry) - (s_ego + hl) < kJunctionCheckDistance) {
+    } else if (creep_entry_ >= 0.0 && ego_route_s + hl < creep_front_ + kCreepPassed) {
+      size_t i = i_centre;
+      while (i > 0 && path.in_junction(i - 1)) --i;
+      if (std::abs(route_s_of(path.s(i)) - creep_entry_) < 1.0) i_entry = i;
+    }
+    if (i_entry < path.size() && (inside || path.s(i_entry) - (s_ego + hl) < kJunctionCheckDistance)) {
       const double s_entry = path.s(i_entry);
       size_t i_exit = i_entry;
       while (i_exit + 1 < path.size() && path.in_junction(i_exit)) ++i_exit;
@@ -400,6 +413,45 @@ Result<AgentOutput> ExpertAgent::step(const SensorFrame& frame, const Privileged
           }
         }
         if (!stops) cand.push_back(k);
+      }
+      // The first conflict zone: the first place past the usual stop where our box (tight margins)
+      // touches the course of a crossing actor over the check's horizon. Same-direction actors in
+      // our corridor (leaders) are followed, not waited for.
+      const double s_stop_front = s_entry - kJunctionStopS0;
+      if (creep_entry_ >= 0.0 && std::abs(route_s_of(s_entry) - creep_entry_) > 1.0) creep_entry_ = -1.0;
+      {
+        std::vector<OrientedBox> sweep;
+        for (size_t k : cand) {
+          const ActorState& a = actors[k];
+          const FrenetBox f = path.frenet(a.box);
+          const double hd = std::abs(wrap_angle(a.box.yaw - path.line().heading_at(f.s_center)));
+          const bool in_corr = f.lat_min < hw + kCorridorMarginVehicle && f.lat_max > -(hw + kCorridorMarginVehicle);
+          if (in_corr && hd < kSameDirMaxHeading) continue;
+          const bool cv = leaves_its_lane(a);
+          for (double t = 0.0; t <= kJunctionHorizon + kJunctionTimeBuffer + 1e-9; t += kCreepSweepDt) {
+            sweep.push_back(actor_box_at(a, t));
+            if (cv) sweep.push_back(actor_box_cv(a, t));
+          }
+        }
+        double zone_front = kInf;
+        for (double se = std::max(s_ego, s_stop_front - hl); !sweep.empty() && se - hl <= s_exit + kJunctionExitCheck;
+             se += kCreepStep) {
+          const Pose2 pe = path.pose_at(se);
+          const OrientedBox eb{pe.p, pe.yaw, hl + kCreepMarginLong, hw + kJunctionMarginLat};
+          const double reach = eb.half_length + eb.half_width;
+          if (std::any_of(sweep.begin(), sweep.end(), [&](const OrientedBox& b) {
+                return (b.center - eb.center).norm() < reach + b.half_length + b.half_width && boxes_overlap(eb, b);
+              })) {
+            zone_front = se + hl;
+            break;
+          }
+        }
+        // Latched at the nearest zone seen for this junction.
+        if (zone_front < kInf) {
+          const double zr = route_s_of(zone_front);
+          if (creep_entry_ < 0.0) creep_entry_ = route_s_of(s_entry), creep_front_ = zr;
+          else creep_front_ = std::min(creep_front_, zr);
+        }
       }
       // Margins: a space margin around the ego and a time tolerance on the others' forecasts;
       // after waiting kJunctionPatience seconds at the entry, tighter ones (a smaller gap is
@@ -457,14 +509,21 @@ Result<AgentOutput> ExpertAgent::step(const SensorFrame& frame, const Privileged
       } else {
         gap_taken_ = -1.0;
       }
+      // Where we wait: the usual stop before the entry, or just before the first conflict zone.
+      double s_wait = s_stop_front;
+      // (Only worth it well past the usual stop.)
+      if (creep_entry_ >= 0.0 && path.path_s_of_route_s(creep_front_) - kCreepGap > s_stop_front + kCreepMin) {
+        s_wait = path.path_s_of_route_s(creep_front_) - kCreepGap;
+        dbg.creep_ahead = std::max(0.0, s_wait - (s_ego + hl));
+      }
       if (!conflict.empty()) {
-        const double d = s_entry - (s_ego + hl) - kJunctionStopS0;
+        const double d = s_wait - (s_ego + hl);
         if (d <= 0 && v < kJunctionHoldSpeed) {  // nose already in: hold where we are
           add(ConstraintKind::Junction, conflict, s_ego + hl + kJunctionHoldGap, 0.0, true, 0.0, 0.0);
           dbg.junction_conflict = conflict;
           dbg.junction_t = conflict_t;
         } else if (d > 0 && (v < 0.5 || v * v / (2.0 * d) <= kJunctionMaxStopDecel)) {
-          add(ConstraintKind::Junction, conflict, s_entry, 0.0, true, kJunctionStopS0, kObstacleT);
+          add(ConstraintKind::Junction, conflict, s_wait + kJunctionStopS0, 0.0, true, kJunctionStopS0, kObstacleT);
           dbg.junction_conflict = conflict;
           dbg.junction_t = conflict_t;
         }
@@ -474,7 +533,7 @@ Result<AgentOutput> ExpertAgent::step(const SensorFrame& frame, const Privileged
 
   // Time spent waiting at a junction entry (standing, held by the check).
   // Time spent standing before this junction's entry; it ends once we are in the junction.
-  if (!junction_ahead_) junction_wait_ = 0.0, gap_taken_ = -1.0;
+  if (!junction_ahead_) junction_wait_ = 0.0, gap_taken_ = -1.0, creep_entry_ = -1.0;
   else if (v < kJunctionMovingSpeed) junction_wait_ += dt;
 
   dbg.junction_wait = junction_wait_;
@@ -589,12 +648,12 @@ Result<AgentOutput> ExpertAgent::step(const SensorFrame& frame, const Privileged
     fmt::print(stderr, "{}\n", near);
     fmt::print(stderr,
                "t={:.2f} i={} s={:.1f} p=({:.1f},{:.1f}) v={:.2f} tgt={:.1f} lim={} shift={}{} fc={}@{:.2f}({:.1f},{:.1f}){}{} "
-               "jc={}@{:.1f} jw={:.1f} thr={:.2f} brk={:.2f} st={:.2f}\n",
+               "jc={}@{:.1f} jw={:.1f} cr={:.1f} thr={:.2f} brk={:.2f} st={:.2f}\n",
                S.time, dbg.route_index, dbg.route_s, ego.position.x(), ego.position.y(), v, dbg.target_speed,
                dbg.limiting, dbg.shift_state, dbg.shift_reason.empty() ? "" : "(" + dbg.shift_reason + ")",
                dbg.forecast_hit, dbg.forecast_t, dbg.forecast_rel.x(), dbg.forecast_rel.y(),
                dbg.hard_brake ? " HARD" : "", dbg.brisk ? " brisk" : "", dbg.junction_conflict, dbg.junction_t,
-               dbg.junction_wait, out.control.throttle, out.control.brake, out.control.steer);
+               dbg.junction_wait, dbg.creep_ahead, out.control.throttle, out.control.brake, out.control.steer);
   }
   (void)frame;
   return out;

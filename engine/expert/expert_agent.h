@@ -20,7 +20,10 @@
 //  4. Junction check (before entering): the ego going now, rolled out 6 s along its path, against
 //     every moving vehicle's forecast with space and time margins; a gap that only a brisk start
 //     makes is taken briskly; after waiting, tighter margins and background traffic that brakes
-//     for us. Vehicles about to stop at a red light or their own stop sign do not count.
+//     for us. Vehicles about to stop at a red light or their own stop sign do not count. While a
+//     conflict holds it, it waits just before the first conflict zone (where its path first
+//     meets a crossing actor's course; latched per junction, never moved forward) rather than
+//     at the entry when that zone lies well inside the junction: the check goes on there.
 //  5. Collision forecast: a kinematic bicycle rolls the ego's box along the plan for 2 s at
 //     20 Hz against every actor's forecast box (ground-truth futures where present, re-anchored
 //     on the current box, sped up for vehicles seen accelerating, plus the heading course of a car
@@ -77,6 +80,7 @@ struct ExpertDebug {
   std::string junction_conflict; // actor id that holds the ego before a junction, or ""
   double junction_t = 0.0;       // when (s from now) the conflict would happen
   double junction_wait = 0.0;    // s held at this junction so far
+  double creep_ahead = -1.0;     // m from the front to where it waits before the first conflict zone, or -1
   int constraints = 0;
 };
 
@@ -107,6 +111,10 @@ class ExpertAgent : public Agent {
   bool brisk_ = false;                       // taking a gap / clearing a junction briskly
   double gap_taken_ = -1.0;                  // time a gap at the junction was accepted, or -1
   bool junction_ahead_ = false;              // a junction entry was checked last step
+  // The wait point before the first conflict zone of the junction ahead (route s of the ego
+  // front; never moves forward once seen, so we never wait in a lane that carried traffic).
+  double creep_entry_ = -1.0;                // route s of that junction's entry, or -1
+  double creep_front_ = 0.0;                 // route s of the front at the wait point
   ExpertDebug debug_;
 };
 

@@ -109,6 +109,16 @@ constexpr double kJunctionHoldSpeed = 2.0;       // m/s: slower with the nose in
 constexpr double kJunctionHoldGap = 0.3;         // m ahead of the front bumper
 constexpr double kRedLightStopDecel = 6.0;       // m/s^2 an actor approaching red can stop with
 constexpr double kStopSignAheadMin = 1.0;        // m: an actor this far before its stop sign will stop
+// Creeping up to the first conflict zone (as drivers do at a left turn or a merge): the first
+// place along our path where our box would touch the course of a crossing actor (its forecast
+// over the check's horizon). While a conflict holds us, we wait just before that place instead of
+// at the junction entry, so a gap needs only the time to cross the zone, not to reach it.
+constexpr double kCreepSweepDt = 0.2;        // s between the actor boxes of its course
+constexpr double kCreepStep = 0.25;          // m between the ego boxes searched along the path
+constexpr double kCreepMarginLong = 0.7;     // m added to the ego half length (the tight margin)
+constexpr double kCreepGap = 0.5;            // m kept between the (inflated) front and the zone
+constexpr double kCreepMin = 1.0;            // m: a zone closer than this past the usual stop is not worth it
+constexpr double kCreepPassed = 0.5;         // m: the check ends once the front is this far past the point
 
 // --- Lane shifts around obstacles (PDM-Lite: route shifts with smooth transitions) -----------
 constexpr double kShiftLookahead = 50.0;     // m: obstacles this far ahead are considered

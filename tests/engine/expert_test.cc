@@ -654,7 +654,8 @@ TEST(ExpertJunction, HoldsBeforeTheJunctionWhileCrossingTrafficComes) {
   AgentOutput o = step(*a, s);
   EXPECT_EQ(a->debug().junction_conflict, "cross");
   EXPECT_EQ(a->debug().limiting, "junction:cross");
-  for (const Vec2& w : o.plan->speed) EXPECT_LT(e.pose().to_world(w).x() + e.half_length, 60.0);
+  // It may pull into the junction, up to just short of the car's course (x = 66 - 0.93).
+  for (const Vec2& w : o.plan->speed) EXPECT_LT(e.pose().to_world(w).x() + e.half_length, 66.0 - 0.93 - 0.5);
   // Closed loop: it waits, lets the car through, then crosses without touching it.
   bool overlap = false;
   double car_y = -40;
@@ -673,6 +674,85 @@ TEST(ExpertJunction, HoldsBeforeTheJunctionWhileCrossingTrafficComes) {
   auto b = make_expert(r);
   step(*b, snap(r, ego_at(40, 6.0)));
   EXPECT_EQ(b->debug().junction_conflict, "");
+}
+
+namespace {
+// A stream crossing the junction road from the right at x = 68 (8 m past the entry), northbound
+// at `v`: car k starts at y = -20 - gaps[0..k-1] summed.
+struct CrossStream {
+  std::vector<double> y;
+  double v;
+  std::vector<ActorState> at(double hl = 2.3) const {
+    std::vector<ActorState> out;
+    for (size_t k = 0; k < y.size(); ++k)
+      if (y[k] > -85 && y[k] < 30)
+        out.push_back(actor("s" + std::to_string(k), ActorKind::Vehicle, {68, y[k]}, kPi / 2, v, hl, 0.93,
+                            ActorRole::Scenario));
+    return out;
+  }
+  void advance(double dt) {
+    for (double& c : y) c += v * dt;
+  }
+};
+}  // namespace
+
+TEST(ExpertJunction, CreepsToTheFirstConflictZoneThenTakesAGap) {
+  // Dense at first (gaps of 16 m at 10 m/s: too short to cross from the entry), then one gap of
+  // 45 m. The expert pulls past the entry up to the stream's course, waits there, and crosses in
+  // the gap without touching anyone.
+  Road r = junction_road();
+  auto a = make_expert(r);
+  CrossStream st{{}, 10.0};
+  double y = -20;
+  for (int k = 0; k < 12; ++k) st.y.push_back(y), y -= 16.0;
+  y -= 29.0;
+  for (int k = 0; k < 8; ++k) st.y.push_back(y), y -= 16.0;
+  EgoState e = ego_at(40, 6.0);
+  bool overlap = false, waited_in = false;
+  double max_front_waiting = 0.0;
+  for (int k = 0; k < 800; ++k) {
+    PrivilegedSnapshot s = snap(r, e, k * 0.05);
+    s.actors = st.at();
+    AgentOutput o = step(*a, s);
+    const double front = e.position.x() + e.half_length;
+    if (!a->debug().junction_conflict.empty() && e.speed < 0.1) {
+      max_front_waiting = std::max(max_front_waiting, front);
+      waited_in |= front > 61.0;
+    }
+    advance(e, o.control, 0.05);
+    st.advance(0.05);
+    for (const ActorState& c : st.at()) overlap |= boxes_overlap(e.box(), c.box);
+  }
+  EXPECT_TRUE(waited_in) << "waited at " << max_front_waiting;
+  EXPECT_LT(max_front_waiting, 68.0 - 0.93 - 0.3);  // short of the stream's course
+  EXPECT_FALSE(overlap);
+  EXPECT_GT(e.position.x(), 90.0);
+}
+
+TEST(ExpertJunction, DoesNotCreepIntoAZoneACarIsCrossing) {
+  // A long, slow vehicle is crossing the zone now: the expert may pull up to the zone but keeps
+  // its front clear of it while the vehicle is there, and goes once it has left.
+  Road r = junction_road();
+  auto a = make_expert(r);
+  CrossStream st{{-12.0}, 1.5};
+  EgoState e = ego_at(50, 0.0);
+  double min_gap = 1e9;
+  bool overlap = false;
+  for (int k = 0; k < 700; ++k) {
+    PrivilegedSnapshot s = snap(r, e, k * 0.05);
+    s.actors = st.at(6.0);
+    AgentOutput o = step(*a, s);
+    advance(e, o.control, 0.05);
+    st.advance(0.05);
+    for (const ActorState& c : st.at(6.0)) {
+      overlap |= boxes_overlap(e.box(), c.box);
+      if (std::abs(c.box.center.y()) < c.box.half_length + e.half_width)  // it is in our way
+        min_gap = std::min(min_gap, (68.0 - 0.93) - (e.position.x() + e.half_length));
+    }
+  }
+  EXPECT_FALSE(overlap);
+  EXPECT_GT(min_gap, 0.3);
+  EXPECT_GT(e.position.x(), 90.0);
 }
 
 TEST(ExpertForecast, StandingActorStaysWhereItIsWhateverItsFutures) {
