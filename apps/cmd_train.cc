@@ -178,6 +178,10 @@ void add_train_commands(CLI::App& app) {
   s2->add_option("--critic", o2->critic,
                  "language (default: critique then refinement) or implicit (the same refinement without language, "
                  "the paper's implicit-critic ablation; run it with agent.mode=implicit)");
+  s2->add_option("--gen-critique-share", o2->opt.gen_critique_share,
+                 "Share of samples whose refinement reads the model's own generated critique instead of the "
+                 "annotator's (default 0; the language loss always targets the annotator's)")
+      ->check(CLI::Range(0.0, 1.0));
   s2->add_option("--w-lang", o2->opt.w_lang, "Loss weight of the critique cross-entropy (default 1)")
       ->check(CLI::Range(0.0, 1e6));
   s2->callback([o2] { run_train(*o2); });

@@ -93,6 +93,7 @@ nlohmann::json result_options(const TrainOptions& o) {
     j["mix"] = to_string(o.mix);
     j["init"] = o.init;
     if (o.implicit_critic) j["critic"] = "implicit";  // absent: language (runs before this option resume)
+    if (o.gen_critique_share > 0) j["gen_critique_share"] = o.gen_critique_share;  // absent: 0
   }
   return j;
 }
@@ -130,6 +131,7 @@ struct Batch {
   FrameBatch frame;
   PlanBatch expert, rough;
   TextBatch text;
+  std::vector<std::string> critiques;  // the annotator's, when with_text
   int64_t size = 0;
 };
 
@@ -182,6 +184,7 @@ Result<Batch> build_batch(const SampleSource& src, const std::vector<int64_t>& i
     auto tb = model::make_text_batch(texts, c);
     if (!tb) return tb.status();
     b.text = *tb;
+    b.critiques = std::move(texts);
   }
   return b;
 }
@@ -228,8 +231,17 @@ class Loop {
         ctx = m.encode_context(b->frame);
       }
       const model::TextBatch* text = o_.implicit_critic ? nullptr : &b->text;
-      l = model::critic_loss(m.critic(ctx, b->rough, text, o_.implicit_critic ? CriticMode::Implicit : CriticMode::Language),
-                             text, b->expert, w);
+      if (!o_.implicit_critic && o_.gen_critique_share > 0) {
+        auto gen = generated_text(*b, ctx, epoch, draw0);
+        if (!gen) return gen.status();
+        auto la = model::critic_loss(m.critic(ctx, b->rough, &b->text, CriticMode::Language), &b->text, b->expert, w);
+        auto lb = model::critic_loss(m.critic(ctx, b->rough, &*gen, CriticMode::Language), nullptr, b->expert, w);
+        l.lang = la.lang, l.route = lb.route, l.speed = lb.speed;
+        l.total = w.lang * la.lang + w.route * lb.route + w.speed * lb.speed;
+      } else {
+        l = model::critic_loss(m.critic(ctx, b->rough, text, o_.implicit_critic ? CriticMode::Implicit : CriticMode::Language),
+                               text, b->expert, w);
+      }
     } else {
       l = model::stage1_loss(m.stage1(m.encode_context(b->frame)), b->expert, w);
     }
@@ -239,6 +251,24 @@ class Loop {
     for (auto& g : opt_->param_groups()) static_cast<torch::optim::AdamWOptions&>(g.options()).lr(lr);
     opt_->step();
     return StepLosses{l.total.item<double>(), l.lang.item<double>(), l.route.item<double>(), l.speed.item<double>()};
+  }
+
+  // The critiques the refinement reads this step: the model's own greedy one for the drawn share of
+  // samples (a function of seed, epoch and draw position only), the annotator's for the rest.
+  Result<TextBatch> generated_text(const Batch& b, const Tensor& ctx, int epoch, int64_t draw0) {
+    std::vector<std::string> texts = b.critiques;
+    model::EngineSettings gs;  // greedy, constrained: as the agents decode
+    for (int64_t k = 0; k < b.size; ++k) {
+      const uint64_t h = augment_seed(o_.seed ^ 0x6a09e667f3bcc909ULL, epoch, draw0 + k);
+      if (static_cast<double>(h >> 11) * 0x1.0p-53 >= o_.gen_critique_share) continue;
+      std::string text;
+      bool wf = false;
+      int steps = 0, tokens = 0;
+      engine_.impl().critic_step(ctx.narrow(0, k, 1), model::make_plan_batch({model::plan_from(b.rough, k)}), gs, &text,
+                                 &wf, &steps, &tokens);
+      texts[static_cast<size_t>(k)] = std::move(text);
+    }
+    return model::make_text_batch(texts, config());
   }
 
   Result<nlohmann::json> validate(const SampleSource& src, const std::vector<int64_t>& idx) {
@@ -431,6 +461,10 @@ Status check_options(const TrainOptions& o) {
   if (!(o.warmup >= 0 && o.warmup < 1)) return Status::error("--warmup: must be in [0, 1)");
   if (!(o.clip > 0)) return Status::error("--clip: must be > 0");
   if (o.w_lang < 0 || o.w_route < 0 || o.w_speed < 0) return Status::error("loss weights must be >= 0");
+  if (!(o.gen_critique_share >= 0 && o.gen_critique_share <= 1))
+    return Status::error("--gen-critique-share must be in [0, 1]");
+  if (o.gen_critique_share > 0 && (o.stage != Stage::Stage2 || o.implicit_critic))
+    return Status::error("--gen-critique-share needs stage2 with the language critic");
   if (o.stage == Stage::Stage2 && o.init.empty()) return Status::error("stage2: --init STAGE1_CKPT is required");
   if (o.stage == Stage::Stage2 && !o.config.empty())
     return Status::error("stage2: --config is not allowed (the architecture comes from --init)");

@@ -69,6 +69,11 @@ struct TrainOptions {
   Stage stage = Stage::Stage1;
   Mix mix = Mix::Full;         // Stage-2 only
   bool implicit_critic = false;  // Stage-2 only: train the refinement without language (CriticMode::Implicit)
+  // Stage-2, language critic: the share of samples whose refinement loss is computed while reading
+  // the model's OWN greedy critique (generated with the current weights, no gradient) instead of the
+  // annotator's; the language loss always targets the annotator's. At inference the refinement
+  // reads generated critiques, so this exposes it to the critic's own mistakes. 0: off (the paper).
+  double gen_critique_share = 0.0;
   std::string out_dir;         // checkpoints, log, state
   std::string init;            // Stage-2: the Stage-1 checkpoint to start from (required)
   std::vector<std::string> config;  // Stage-1: ModelConfig overrides "key=value"

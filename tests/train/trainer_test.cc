@@ -275,6 +275,47 @@ TEST(Trainer, TinyOverfitStage1ThenStage2LeavesStage1Alone) {
   fs::remove_all(d1), fs::remove_all(d2), fs::remove_all(o3.out_dir);
 }
 
+// --gen-critique-share: the refinement reads the model's own critique for the drawn samples. Two runs
+// with the same options give the same weights; the option changes them (vs share 0); the language
+// loss still targets the annotator's text; Stage-1 stays untouched; bad values are refused.
+TEST(Trainer, GeneratedCritiqueShareIsDeterministicAndChangesTheRefinement) {
+  MemorySampleSource src(samples(24, 6, true));
+  const std::string d1 = fresh_dir("gc_init");
+  TrainOptions o = base_options(Stage::Stage1, d1);
+  o.epochs = 1;
+  o.epoch_samples = 32;
+  ASSERT_TRUE(run_training(o, src, {{"path", "memory"}}, nullptr));
+  auto stage2 = [&](const std::string& name, double share) {
+    TrainOptions o2 = base_options(Stage::Stage2, fresh_dir(name));
+    o2.init = d1 + "/last.ckpt";
+    o2.epochs = 1;
+    o2.epoch_samples = 32;
+    o2.val_fraction = 0.0;
+    o2.gen_critique_share = share;
+    auto r = run_training(o2, src, {{"path", "memory"}}, nullptr);
+    EXPECT_TRUE(r) << r.message();
+    return o2.out_dir;
+  };
+  const std::string a = stage2("gc_a", 1.0), b = stage2("gc_b", 1.0), z = stage2("gc_z", 0.0);
+  expect_same_tensors(a + "/last.ckpt", b + "/last.ckpt", "critic.", true);
+  expect_same_tensors(a + "/last.ckpt", z + "/last.ckpt", "critic.", false);
+  expect_same_tensors(d1 + "/last.ckpt", a + "/last.ckpt", "s1.", true);
+  model::CheckpointMeta meta;
+  ASSERT_TRUE(model::Engine::load(a + "/last.ckpt", nullptr, &meta));
+  EXPECT_EQ(meta.manifest["train_options"]["gen_critique_share"], 1.0);
+  EXPECT_GT(meta.metrics["train"]["lang"].get<double>(), 0.0);
+  TrainOptions bad = base_options(Stage::Stage2, fresh_dir("gc_bad"));
+  bad.init = d1 + "/last.ckpt";
+  bad.gen_critique_share = 1.5;
+  auto r = run_training(bad, src, {{"path", "memory"}}, nullptr);
+  ASSERT_FALSE(r);
+  EXPECT_NE(r.message().find("--gen-critique-share"), std::string::npos) << r.message();
+  bad.gen_critique_share = 0.5;
+  bad.implicit_critic = true;
+  EXPECT_FALSE(run_training(bad, src, {{"path", "memory"}}, nullptr));
+  for (const auto& d : {d1, a, b, z, bad.out_dir}) fs::remove_all(d);
+}
+
 // Interrupted after epoch 1 of 3 and resumed == 3 epochs in one go: every tensor bitwise, the log.
 TEST(Trainer, ResumeEqualsUninterrupted) {
   MemorySampleSource src(samples(30, 6, true));
