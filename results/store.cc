@@ -338,27 +338,11 @@ class SqliteStore final : public Store {
 
   Result<std::vector<bool>> put_results(int64_t run_id,
                                         const std::vector<ResultPut>& batch) override {
-    std::vector<RouteFigures> figs;
-    std::vector<std::string> texts;
-    for (const auto& b : batch) {
-      auto fig = checked_figures(run_id, b.route_index, b.record);
-      if (!fig) return fig.status();
-      figs.push_back(std::move(*fig));
-      texts.push_back(dump_text(b.record));
-    }
-    Session g(*this);
-    if (Status s = writable(); !s) return s;
-    Txn t(db_);
-    if (!t.begun()) return err(t.begun().message());
-    std::vector<bool> out;
-    for (size_t i = 0; i < batch.size(); ++i) {
-      auto stored =
-          insert_result(run_id, batch[i].route_index, texts[i], figs[i], batch[i].attempt);
-      if (!stored) return stored.status();
-      out.push_back(*stored);
-    }
-    if (Status st = t.commit(); !st) return err(st.message());
-    return out;
+    // One run's results: the general batch with no keyframe logs.
+    std::vector<ResultWrite> all;
+    all.reserve(batch.size());
+    for (const auto& b : batch) all.push_back({run_id, b.route_index, b.record, b.attempt, nullptr});
+    return put_result_batch(all);
   }
 
   Result<std::vector<bool>> put_result_batch(const std::vector<ResultWrite>& batch) override {
