@@ -73,7 +73,9 @@ inline std::vector<bool> wait_readable(const std::vector<zmq::socket_t*>& socks,
   std::vector<zmq::pollitem_t> items;
   for (auto* s : socks) items.push_back({s->handle(), 0, ZMQ_POLLIN, 0});
   if (fd >= 0) items.push_back({nullptr, fd, ZMQ_POLLIN, 0});
-  std::vector<bool> out(socks.size(), false);
+  // One flag per socket, then one for `fd` when given (a drained eventfd must be read, or every
+  // later poll returns at once and the caller spins).
+  std::vector<bool> out(items.size(), false);
   try {
     zmq::poll(items.data(), items.size(), std::chrono::milliseconds(timeout_ms));
   } catch (const zmq::error_t&) {

@@ -3,9 +3,13 @@
 // deterministic fuzz of the decoder).
 #include <gtest/gtest.h>
 
+#include <sys/eventfd.h>
+#include <unistd.h>
+
 #include <random>
 
 #include "coordinator/protocol.h"
+#include "coordinator/zmq_skin.h"
 #include "worker/job_exec.h"
 
 namespace cvla::proto {
@@ -194,6 +198,37 @@ TEST(Protocol, DecoderSurvivesRandomAndMutatedInput) {
   // Deep nesting and a huge body are refused without trouble.
   EXPECT_FALSE(decode(std::string(100000, '[') + std::string(100000, ']')));
   EXPECT_FALSE(decode(std::string(kMaxBodyBytes + 1, ' ')));
+}
+
+// The worker waits on its socket and on an eventfd its job thread signals. The answer has a flag
+// for the fd too (it once had only the sockets', so the fd was never drained and the worker's
+// loop spun at full speed beside every running job, halving a 2-worker campaign's throughput).
+TEST(ZmqSkin, WaitReadableFlagsTheFileDescriptorLast) {
+  zmq::context_t ctx;
+  zmq::socket_t a(ctx, zmq::socket_type::pair), b(ctx, zmq::socket_type::pair);
+  a.bind("inproc://wait-readable");
+  b.connect("inproc://wait-readable");
+  int fd = eventfd(0, EFD_NONBLOCK | EFD_CLOEXEC);
+  ASSERT_GE(fd, 0);
+  auto quiet = zmqx::wait_readable({&a}, 0, fd);
+  ASSERT_EQ(quiet.size(), 2u);
+  EXPECT_FALSE(quiet[0]);
+  EXPECT_FALSE(quiet[1]);
+  uint64_t one = 1;
+  ASSERT_EQ(write(fd, &one, sizeof one), static_cast<ssize_t>(sizeof one));
+  auto woken = zmqx::wait_readable({&a}, 1000, fd);
+  ASSERT_EQ(woken.size(), 2u);
+  EXPECT_FALSE(woken[0]);
+  EXPECT_TRUE(woken[1]);
+  uint64_t n = 0;
+  ASSERT_EQ(read(fd, &n, sizeof n), static_cast<ssize_t>(sizeof n));
+  EXPECT_FALSE(zmqx::wait_readable({&a}, 0, fd)[1]);  // drained: quiet again
+  ASSERT_EQ(zmqx::send_frames(b, {"x"}).code, zmqx::Io::Ok);
+  auto msg = zmqx::wait_readable({&a}, 1000, fd);
+  EXPECT_TRUE(msg[0]);
+  EXPECT_FALSE(msg[1]);
+  EXPECT_EQ(zmqx::wait_readable({&a}, 0).size(), 1u);  // no fd: one flag per socket
+  close(fd);
 }
 
 TEST(Protocol, JobIds) {
