@@ -140,7 +140,12 @@ class Coordinator {
     store_ = std::move(*store);
     // Sockets (options, keys, binds) before the plan, so a bad start leaves the store untouched.
     if (Status st = open_sockets(); !st) return finish(2, st.message());
+    // Local workers start loading while the plan is written (a process start is ~0.4 s; a plan of
+    // tens of thousands of jobs takes as long), so the first job goes out as soon as it is planned.
+    // A refused plan kills them again (the destructor).
+    for (int i = 0; i < opt_.local_workers; ++i) spawn_local(i);
     if (Status st = plan(); !st) return finish(plan_exit_, st.message());
+    if (remaining_ == 0) kill_local_workers();  // nothing to do: they have not joined yet
     line(fmt::format("campaign {}: {} variant{} x {} seed{} = {} runs, {} jobs ({} already done), suite {}, "
                      "{} local worker{}, db {}",
                      spec_.name, spec_.variants.size(), spec_.variants.size() == 1 ? "" : "s", spec_.seeds.size(),
@@ -971,7 +976,6 @@ class Coordinator {
   }
 
   void loop() {
-    for (int i = 0; i < opt_.local_workers; ++i) spawn_local(i);
     auto next_beat = Clock::now();
     while (remaining_ > 0 && oc_.exit_code == 0) {
       if (g_interrupted) {
