@@ -1,5 +1,8 @@
 // criticvla analyze theorem: the paper's theorem check on a CriticDrive file and a trained critic
 // (engine/train/theorem.h): beta, L_Q, L_C from training frames, Theorem 1's bound on held-out ones.
+// --db F also stores the report (kind "theorem", results/analyses.h) for the report's
+// reproduction page; --from-json FILE stores a report written earlier by --out instead of
+// computing one. The store is opened before the analysis runs, so a bad --db fails at once.
 #include <fmt/format.h>
 
 #include <filesystem>
@@ -12,6 +15,8 @@
 #include "engine/model/engine.h"
 #include "engine/train/data_split.h"
 #include "engine/train/theorem.h"
+#include "results/analyses.h"
+#include "results/store.h"
 
 namespace cvla::app {
 
@@ -50,13 +55,24 @@ Result<train::TheoremFrame> read_theorem_frame(const dataset::DatasetFile& d, co
   return t;
 }
 
+// Stores a theorem report; prints where it went.
+void store_theorem(Store& store, const std::string& name, const nlohmann::json& report, const std::string& db) {
+  StoredAnalysis a;
+  a.kind = kTheoremAnalysis;
+  a.name = name;
+  a.json = report;
+  auto id = store.put_analysis(a);
+  if (!id) return fail(kExitBadInput, id.message());
+  std::cerr << fmt::format("analyze theorem: stored as analysis {} in {}", *id, db) << std::endl;
+}
+
 }  // namespace
 
 void add_analyze_commands(CLI::App& app) {
   auto* an = app.add_subcommand("analyze", "Analyses of trained models");
   an->require_subcommand(1);
   struct Opts {
-    std::string data, model, out;
+    std::string data, model, out, db, from_json;
     int64_t train_frames = 300, heldout_frames = 300, max_actions = 0;
     double quantile = 0.95;
     bool json = false;
@@ -65,8 +81,8 @@ void add_analyze_commands(CLI::App& app) {
   auto* th = an->add_subcommand("theorem",
                                 "The paper's theorem check: Q(A) = share of untriggered risks, the L_Q / L_C and beta "
                                 "distributions on training frames, how often Theorem 1's bound holds on held-out frames");
-  th->add_option("--data", o->data, "CriticDrive dataset file (.h5) the critic was trained on")->required();
-  th->add_option("--model", o->model, "Stage-2 checkpoint")->required();
+  th->add_option("--data", o->data, "CriticDrive dataset file (.h5) the critic was trained on (required)");
+  th->add_option("--model", o->model, "Stage-2 checkpoint (required)");
   th->add_option("--train-frames", o->train_frames, "Training-split frames to estimate beta, L_Q, L_C on (default 300)")
       ->check(CLI::Range(int64_t{1}, int64_t{1} << 40));
   th->add_option("--heldout-frames", o->heldout_frames, "Validation-split frames to check the bound on (default 300)")
@@ -77,7 +93,37 @@ void add_analyze_commands(CLI::App& app) {
       ->check(CLI::Range(0.5, 1.0));
   th->add_option("--out", o->out, "Also write the full report (histograms, every held-out frame) as JSON here");
   th->add_flag("--json", o->json, "Print the report as JSON");
+  th->add_option("--db", o->db, "Also store the report in this results database (the report's reproduction page)");
+  th->add_option("--from-json", o->from_json,
+                 "Store this report (written earlier by --out) in --db instead of computing one");
   th->callback([o] {
+    // Every argument is checked before the store is opened, so a failed command creates no file.
+    nlohmann::json stored_report;
+    if (!o->from_json.empty()) {
+      if (o->db.empty()) return fail(kExitBadInput, "--from-json needs --db");
+      std::ifstream f(o->from_json);
+      if (!f) return fail(kExitBadInput, "--from-json " + o->from_json + ": cannot read");
+      try {
+        stored_report = nlohmann::json::parse(f);
+      } catch (const std::exception&) {
+        return fail(kExitBadInput, "--from-json " + o->from_json + ": not JSON");
+      }
+      if (Status st = check_theorem_json(stored_report); !st)
+        return fail(kExitBadInput, "--from-json " + o->from_json + ": " + st.message());
+    } else {
+      if (o->data.empty()) throw CLI::RequiredError("--data");
+      if (o->model.empty()) throw CLI::RequiredError("--model");
+    }
+    std::unique_ptr<Store> store;
+    if (!o->db.empty()) {
+      auto s = Store::open(o->db, Store::Mode::ReadWrite);
+      if (!s) return fail(kExitBadInput, s.message());
+      store = std::move(*s);
+    }
+    if (!o->from_json.empty()) {
+      const auto& m = stored_report.contains("model") ? stored_report["model"] : nlohmann::json();
+      return store_theorem(*store, m.is_string() ? m.get<std::string>() : o->from_json, stored_report, o->db);
+    }
     std::error_code ec;
     if (!std::filesystem::is_regular_file(o->model, ec)) return fail(kExitBadInput, "--model " + o->model + ": no such file");
     model::CheckpointMeta meta;
@@ -114,6 +160,7 @@ void add_analyze_commands(CLI::App& app) {
       std::cout << rep->to_json().dump(2) << std::endl;
     else
       std::cout << rep->to_text();
+    if (store) store_theorem(*store, o->model, rep->to_json(), o->db);
   });
 }
 

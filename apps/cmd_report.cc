@@ -2,6 +2,9 @@
 //
 //   criticvla report --db F --out DIR [--paper FILE] [--no-route-pages]
 //     Writes the static site (web/site.h). The database is opened ReadOnly.
+//   criticvla report reproduction --db F [--markdown] [--paper FILE]
+//     The reproduction page's findings (web/reproduction.h) as text, one line each; with
+//     --markdown the findings and every table as Markdown (for the README's results section).
 //   criticvla nightly compare --db F [--metric ds|sr|efficiency|comfort|<run_figures name>]
 //     Newest nightly campaign vs the previous one; one line per metric; exit 1 on a regression.
 //   criticvla bench report [--routes N]
@@ -21,6 +24,8 @@
 #include "results/figures.h"
 #include "results/scoring.h"
 #include "results/store.h"
+#include "scenarios/b2d_routes.h"
+#include "web/reproduction.h"
 #include "web/site.h"
 
 namespace cvla::app {
@@ -41,10 +46,22 @@ void run_report(const std::string& db, const std::string& out, const std::string
   web::SiteOptions opt;
   if (!paper.empty()) opt.paper_results = paper;
   opt.route_pages = !no_routes;
+  opt.core_indices = core44_indices();
   auto st = web::build_site(**opened, out, opt);
   if (!st) return fail(kExitBadInput, st.message());
   std::printf("report: %d campaigns, %d runs, %d routes, %d pages -> %s\n", st->campaigns,
               st->runs, st->routes, st->pages, out.c_str());
+}
+
+void run_reproduction(const std::string& db, const std::string& paper, bool markdown) {
+  auto opened = Store::open(db, Store::Mode::ReadOnly);
+  if (!opened) return fail(kExitBadInput, opened.message());
+  web::ReproductionOptions opt;
+  if (!paper.empty()) opt.paper_results = paper;
+  opt.core_indices = core44_indices();
+  auto r = web::compute_reproduction(**opened, opt);
+  if (!r) return fail(kExitBadInput, r.message());
+  std::fputs((markdown ? web::reproduction_markdown(*r) : web::reproduction_text(*r)).c_str(), stdout);
 }
 
 void run_compare(const std::string& db, const std::string& metric) {
@@ -163,16 +180,30 @@ void run_bench_report(int routes) {
 
 void add_report_commands(CLI::App& app) {
   {
-    auto* cmd = app.add_subcommand("report", "Write the static HTML report site");
+    auto* cmd = app.add_subcommand("report", "Write the static HTML report site (report --db F --out DIR)");
     auto db = std::make_shared<std::string>();
     auto out = std::make_shared<std::string>();
     auto paper = std::make_shared<std::string>();
     auto no_routes = std::make_shared<bool>(false);
-    cmd->add_option("--db", *db, "results database")->required();
-    cmd->add_option("--out", *out, "output directory")->required();
+    // --db and --out are required unless a subcommand runs instead (checked in the callback).
+    cmd->add_option("--db", *db, "results database (required)");
+    cmd->add_option("--out", *out, "output directory (required)");
     cmd->add_option("--paper", *paper, "paper_results.json for the reference rows");
     cmd->add_flag("--no-route-pages", *no_routes, "skip the per-route pages");
-    cmd->callback([=] { run_report(*db, *out, *paper, *no_routes); });
+    auto* repro = cmd->add_subcommand("reproduction", "The paper's findings with verdicts, from the study campaigns");
+    auto rdb = std::make_shared<std::string>();
+    auto rpaper = std::make_shared<std::string>();
+    auto markdown = std::make_shared<bool>(false);
+    repro->add_option("--db", *rdb, "results database")->required();
+    repro->add_option("--paper", *rpaper, "paper_results.json for the reference rows");
+    repro->add_flag("--markdown", *markdown, "the findings and every table as Markdown");
+    repro->callback([=] { run_reproduction(*rdb, *rpaper, *markdown); });
+    cmd->callback([=] {
+      if (repro->parsed()) return;
+      if (db->empty()) throw CLI::RequiredError("--db");
+      if (out->empty()) throw CLI::RequiredError("--out");
+      run_report(*db, *out, *paper, *no_routes);
+    });
   }
   {
     auto* nightly = app.add_subcommand("nightly", "Nightly campaigns");

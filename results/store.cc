@@ -14,9 +14,11 @@
 //       efficiency, comfort, num_infractions, a count per infraction kind, outside-lanes metres
 //       and percent, route length, durations, route points, first junction point, attempt,
 //       stored_at), back-filled from the stored records; frames (MessagePack blobs); indexes.
+//   v3  analyses (kind, name, created_utc, json): the reports of `criticvla analyze ... --db`.
 // A new file is created by running every migration from 0, so the migration path is the only
-// path. A file of a newer version is refused before anything is written; ReadOnly refuses an
-// older file (it cannot migrate) and asks for one read-write open.
+// path. A file of a newer version is refused before anything is written; ReadOnly refuses a file
+// older than kOldestReadOnly (it cannot migrate) and asks for one read-write open. A v2 file is
+// read as it is: v3 only adds a table, and a v2 file has no analyses.
 #include "results/store.h"
 
 #include <fmt/format.h>
@@ -37,7 +39,8 @@ namespace {
 using sqlite::Stmt;
 using sqlite::Txn;
 
-constexpr int kSchemaVersion = 2;
+constexpr int kSchemaVersion = 3;
+constexpr int kOldestReadOnly = 2;  // ReadOnly reads v2 files without migrating (no analyses)
 constexpr int kApplicationId = 0x43564c41;  // "CVLA"
 
 const char* kSchemaV1 = R"sql(
@@ -109,6 +112,16 @@ std::string schema_v2_ddl() {
        "CREATE INDEX results_by_type ON results(scenario_type);\n";
   return s;
 }
+
+const char* kSchemaV3 = R"sql(
+CREATE TABLE analyses(
+  id INTEGER PRIMARY KEY,
+  kind TEXT NOT NULL,
+  name TEXT NOT NULL,
+  created_utc TEXT NOT NULL,
+  json TEXT NOT NULL);
+CREATE INDEX analyses_by_kind ON analyses(kind, id);
+)sql";
 
 // The figure columns of results (v2), in bind order after run_id, route_index, attempt, record.
 const std::vector<std::string>& figure_columns() {
@@ -239,7 +252,7 @@ class SqliteStore final : public Store {
           fmt::format("schema version {} is newer than this build's {}", version_, kSchemaVersion));
     if (mode_ == Mode::ReadOnly) {
       if (version_ == 0) return err("not a criticvla results database (empty)");
-      if (version_ < kSchemaVersion)
+      if (version_ < kOldestReadOnly)
         return err(
             fmt::format("schema version {} is older than this build's {}; open it "
                         "read-write once to migrate",
@@ -517,6 +530,46 @@ class SqliteStore final : public Store {
     return out;
   }
 
+  Result<int64_t> put_analysis(const StoredAnalysis& a) override {
+    if (Status st = check_analysis(a); !st) return err(st.message());
+    std::string text = dump_text(a.json);
+    Session g(*this);
+    if (Status s = writable(); !s) return s;
+    Txn t(db_);
+    if (!t.begun()) return err(t.begun().message());
+    Stmt& s = stmt("INSERT INTO analyses(kind, name, created_utc, json) VALUES(?,?,?,?)");
+    s.bind(1, a.kind).bind(2, a.name).bind(3, a.created_utc.empty() ? utc_now() : a.created_utc);
+    s.bind(4, text);
+    if (Status st = s.run(); !st) return err(st.message());
+    int64_t id = sqlite3_last_insert_rowid(db_);
+    if (Status st = t.commit(); !st) return err(st.message());
+    return id;
+  }
+
+  Result<std::optional<StoredAnalysis>> newest_analysis(const std::string& kind) override {
+    if (version_ < 3) return std::optional<StoredAnalysis>();  // a v2 file read as it is
+    Session g(*this);
+    Stmt& s = stmt(
+        "SELECT id, kind, name, created_utc, json FROM analyses WHERE kind=? ORDER BY id DESC "
+        "LIMIT 1");
+    s.bind(1, kind);
+    if (!s.step()) {
+      if (!s.status()) return err(s.status().message());
+      return std::optional<StoredAnalysis>();
+    }
+    StoredAnalysis a;
+    a.id = s.i64(0);
+    a.kind = s.text(1);
+    a.name = s.text(2);
+    a.created_utc = s.text(3);
+    try {
+      a.json = nlohmann::json::parse(s.text(4));
+    } catch (const std::exception&) {
+      return err(fmt::format("analysis {}: stored report is not JSON", a.id));
+    }
+    return std::optional<StoredAnalysis>(std::move(a));
+  }
+
  private:
   Status err(const std::string& what) const { return Status::error("db " + path_ + ": " + what); }
   Status not_a_db(const Status& s) const {
@@ -738,6 +791,8 @@ class SqliteStore final : public Store {
         }
         return rd.status();
       }
+      case 2:
+        return sqlite::exec(db_, kSchemaV3);
     }
     return Status::error(fmt::format("no migration from version {}", from));
   }
@@ -814,6 +869,14 @@ Result<std::vector<bool>> Store::put_result_batch(const std::vector<ResultWrite>
     out.push_back(*ok);
   }
   return out;
+}
+
+Result<int64_t> Store::put_analysis(const StoredAnalysis& a) {
+  return Status::error("this store keeps no analyses (cannot store " + a.kind + ")");
+}
+
+Result<std::optional<StoredAnalysis>> Store::newest_analysis(const std::string&) {
+  return std::optional<StoredAnalysis>();
 }
 
 Result<std::vector<JobInfo>> Store::pending_jobs(int64_t campaign_id) {

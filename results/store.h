@@ -15,7 +15,8 @@
 //   transaction per write, every statement prepared and bound.
 // - Errors are one line, "db <path>: <reason>": "no such file" (ReadOnly), "not a readable SQLite
 //   database (...)", "not a criticvla results database (...)", "schema version N is newer than
-//   this build's M"; ReadOnly also refuses an older version (it cannot migrate) and every write.
+//   this build's M"; ReadOnly also refuses an older version it cannot read
+//   without migrating (below v2) and every write.
 // - ReadOnly opens with SQLITE_OPEN_READONLY and query_only: the database file is never written.
 //   (SQLite may create the empty -wal/-shm companions a WAL reader needs; a later read-write
 //   open removes them.)
@@ -23,6 +24,9 @@
 //   the route and that the record is that route; errors change nothing.
 // - find_campaign() returns the newest campaign of that name; put_frames() keeps the first log of
 //   a (run, route), like put_result(), and needs a planned route.
+// - Analyses (schema v3; results/analyses.h): put_analysis() validates with check_analysis() and
+//   stamps an empty created_utc with the current time; newest_analysis() is the one stored last
+//   of a kind. ReadOnly also opens a v2 file (v3 only adds the analyses table): it has none.
 #pragma once
 #include <cstdint>
 #include <memory>
@@ -32,6 +36,7 @@
 #include <vector>
 
 #include "core/status.h"
+#include "results/analyses.h"
 #include "results/figures.h"
 
 namespace cvla {
@@ -153,6 +158,10 @@ class Store {
   // element is durable (one fsync under synchronous=FULL) and none is when it fails. Element i is
   // true when stored, false for a duplicate (including a repeat inside the batch).
   virtual Result<std::vector<bool>> put_result_batch(const std::vector<ResultWrite>& batch);
+  // Analyses (`criticvla analyze ... --db`): the new row's id; the newest of a kind, if any. The
+  // defaults keep none (put_analysis fails), for test doubles.
+  virtual Result<int64_t> put_analysis(const StoredAnalysis& a);
+  virtual Result<std::optional<StoredAnalysis>> newest_analysis(const std::string& kind);
 };
 
 }  // namespace cvla

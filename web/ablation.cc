@@ -72,6 +72,32 @@ std::vector<std::string> sweep_axes(const std::vector<RunInfo>& runs) {
   return axes;
 }
 
+std::vector<AxisRow> axis_rows(const std::vector<RunInfo>& runs, const std::vector<VariantSummary>& variants,
+                               const std::string& axis) {
+  std::map<std::string, const RunInfo*> first_run;  // variant -> one of its runs (same config)
+  for (const auto& r : runs) first_run.emplace(r.variant, &r);
+  std::vector<AxisRow> rows;
+  bool all_numeric = true;
+  for (const auto& v : variants) {
+    auto it = first_run.find(v.variant);
+    if (it == first_run.end()) continue;
+    AxisRow row;
+    row.value = value_of(it->second->variant_config, axis);
+    row.variant = &v;
+    double x;
+    if (numeric(row.value, &x))
+      row.number = x;
+    else
+      all_numeric = false;
+    rows.push_back(std::move(row));
+  }
+  std::stable_sort(rows.begin(), rows.end(), [&](const AxisRow& a, const AxisRow& c) {
+    if (all_numeric) return a.number < c.number;
+    return a.value < c.value;
+  });
+  return rows;
+}
+
 std::string ablation_tables(const std::vector<RunInfo>& runs, const std::vector<VariantSummary>& variants,
                             const nlohmann::json* paper) {
   auto axes = sweep_axes(runs);
@@ -81,24 +107,7 @@ std::string ablation_tables(const std::vector<RunInfo>& runs, const std::vector<
   std::string b = "<h2>Ablations (from the sweep axes)</h2><p>One table per setting that differs between "
                   "variants; DS and SR (%) as mean ± std over seeds.</p>";
   for (const auto& axis : axes) {
-    struct Row {
-      std::string value;
-      const VariantSummary* v;
-    };
-    std::vector<Row> rows;
-    bool all_numeric = true;
-    for (const auto& v : variants) {
-      auto it = first_run.find(v.variant);
-      if (it == first_run.end()) continue;
-      rows.push_back({value_of(it->second->variant_config, axis), &v});
-      double x;
-      all_numeric = all_numeric && numeric(rows.back().value, &x);
-    }
-    std::stable_sort(rows.begin(), rows.end(), [&](const Row& a, const Row& c) {
-      double x, y;
-      if (all_numeric && numeric(a.value, &x) && numeric(c.value, &y)) return x < y;
-      return a.value < c.value;
-    });
+    std::vector<AxisRow> rows = axis_rows(runs, variants, axis);
     std::vector<std::string> others;
     for (const auto& o : axes)
       if (o != axis) others.push_back(o);
@@ -108,14 +117,14 @@ std::string ablation_tables(const std::vector<RunInfo>& runs, const std::vector<
     b += "<th>Variant</th><th>Source</th><th>DS</th><th>SR (%)</th><th>n</th></tr></thead><tbody>";
     for (const auto& r : rows) {
       b += "<tr class=\"ours\"><td>" + html_escape(r.value.empty() ? "(default)" : r.value) + "</td>";
-      const RunInfo* ri = first_run.at(r.v->variant);
+      const RunInfo* ri = first_run.at(r.variant->variant);
       for (const auto& o : others) {
         std::string ov = value_of(ri->variant_config, o);
         b += "<td>" + html_escape(ov.empty() ? "(default)" : ov) + "</td>";
       }
       b += fmt::format("<td>{}</td><td>criticvla (sim)</td><td>{}</td><td>{}</td><td>{}</td></tr>",
-                       html_escape(r.v->variant), pm(r.v->figure("driving_score"), 1),
-                       pm(r.v->figure("success_rate"), 100), r.v->runs.size());
+                       html_escape(r.variant->variant), pm(r.variant->figure("driving_score"), 1),
+                       pm(r.variant->figure("success_rate"), 100), r.variant->runs.size());
     }
     const char* table = paper_table(axis);
     if (paper && table && paper->contains(table) && (*paper)[table].contains("rows")) {

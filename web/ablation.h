@@ -21,6 +21,17 @@ namespace cvla::web {
 
 std::vector<std::string> sweep_axes(const std::vector<RunInfo>& runs);
 
+// The variants laid out along one axis (a settings key such as "agent.steps", or "agent"): the
+// axis value of each variant that has a run (text; "" when the variant does not set it), ordered
+// numerically when every value is a number, else as text (stable). `number` is NaN for text.
+struct AxisRow {
+  std::string value;
+  double number = kNaN;
+  const VariantSummary* variant = nullptr;
+};
+std::vector<AxisRow> axis_rows(const std::vector<RunInfo>& runs, const std::vector<VariantSummary>& variants,
+                               const std::string& axis);
+
 // `paper`: the parsed paper_results.json, or null for no reference rows.
 std::string ablation_tables(const std::vector<RunInfo>& runs, const std::vector<VariantSummary>& variants,
                             const nlohmann::json* paper);

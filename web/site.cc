@@ -14,6 +14,8 @@
 #include "results/scoring.h"
 #include "web/ablation.h"
 #include "web/drilldown.h"
+#include "web/html.h"
+#include "web/reproduction.h"
 
 namespace cvla::web {
 
@@ -39,48 +41,6 @@ namespace {
 
 using H = std::string;
 H esc(const std::string& s) { return html_escape(s); }
-
-const char* kCss =
-    "body{font-family:system-ui,sans-serif;margin:0 auto;max-width:1100px;padding:8px;color:#222}"
-    "table{border-collapse:collapse;margin:8px 0;font-size:14px}"
-    "td,th{border:1px solid #ccc;padding:3px 6px;text-align:right}"
-    "td:first-child,th:first-child{text-align:left}"
-    ".wrap{overflow-x:auto;max-width:100%}"
-    "tr.ref td{background:#f3f3f3;font-style:italic}"
-    ".inc{color:#b00;font-weight:bold}.bad{color:#b00;font-weight:bold}"
-    "svg{max-width:100%;height:auto}"
-    ".kfs{display:flex;flex-wrap:wrap;gap:8px}.kf{margin:0;width:240px}.kf figcaption{font-size:12px}"
-    ".critique{white-space:pre-wrap;font-size:11px;background:#f7f7f7;padding:4px;margin:2px 0}";
-
-H page(const std::string& title, const H& body) {
-  return "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
-         "<meta name=\"viewport\" content=\"width=device-width,initial-scale=1\">"
-         "<title>" +
-         esc(title) + "</title><style>" + kCss + "</style></head><body>\n" + body +
-         "\n</body></html>\n";
-}
-
-Status write_file(const fs::path& p, const std::string& text) {
-  std::ofstream f(p, std::ios::binary);
-  f << text;
-  f.close();
-  if (!f) return Status::error("cannot write " + p.string());
-  return Status::ok();
-}
-
-std::string num(double v, int dp = 2) {
-  if (std::isnan(v)) return "-";
-  return fmt::format("{:.{}f}", v, dp);
-}
-
-// mean ± std, scaled.
-H pm(const SeedStat& s, double scale) {
-  if (s.n == 0 || std::isnan(s.mean)) return "-";
-  return num(s.mean * scale) + " ± " + num(s.std * scale);
-}
-
-const char* kPalette[] = {"#1f77b4", "#ff7f0e", "#2ca02c", "#d62728",
-                          "#9467bd", "#8c564b", "#e377c2", "#7f7f7f"};
 
 std::string route_page_name(int64_t run, int route) {
   return fmt::format("route-{}-{}.html", run, route);
@@ -124,40 +84,20 @@ H scenario_chart(const std::vector<VariantSummary>& vs) {
           name.compare(name.size() - 13, 13, ".success_rate") == 0)
         types.insert(name.substr(9, name.size() - 9 - 13));
   if (types.empty() || vs.empty()) return "<p>No scenario results.</p>";
-  const int bar = 14, gap = 10, left = 170, width = 420;
-  int group_h = bar * int(vs.size()) + gap;
-  int h = 30 + group_h * int(types.size()) + 20 * int(vs.size());
-  H s = fmt::format(
-      "<svg id=\"scenario-chart\" xmlns=\"http://www.w3.org/2000/svg\" viewBox=\"0 0 {} {}\" "
-      "width=\"{}\" height=\"{}\" role=\"img\" aria-label=\"Per-scenario success rate\">",
-      left + width + 70, h, left + width + 70, h);
-  s += fmt::format("<text x=\"{}\" y=\"14\" font-size=\"12\">success rate (%), mean over seeds</text>",
-                   left);
-  int y = 24;
-  for (const auto& t : types) {
-    s += fmt::format("<text x=\"{}\" y=\"{}\" font-size=\"11\" text-anchor=\"end\">{}</text>",
-                     left - 6, y + group_h / 2, esc(t));
-    for (size_t i = 0; i < vs.size(); ++i) {
-      SeedStat st = vs[i].figure("scenario." + t + ".success_rate");
-      double v = (st.n == 0 || std::isnan(st.mean)) ? 0 : st.mean * 100;
-      double w = width * std::clamp(v, 0.0, 100.0) / 100.0;
-      s += fmt::format(
-          "<rect class=\"bar\" x=\"{}\" y=\"{}\" width=\"{:.1f}\" height=\"{}\" fill=\"{}\">"
-          "<title>{} / {}: {}</title></rect>",
-          left, y, w, bar - 2, kPalette[i % 8], esc(vs[i].variant), esc(t), num(v, 1));
-      s += fmt::format("<text x=\"{:.1f}\" y=\"{}\" font-size=\"10\">{}</text>", left + w + 3,
-                       y + bar - 4, st.n ? num(v, 1) : "-");
-      y += bar;
+  BarChart c;
+  c.id = "scenario-chart";
+  c.title = "success rate (%), mean over seeds";
+  c.aria_label = "Per-scenario success rate";
+  c.groups.assign(types.begin(), types.end());
+  for (const auto& v : vs) c.series.push_back(v.variant);
+  for (const auto& t : c.groups) {
+    c.values.emplace_back();
+    for (const auto& v : vs) {
+      SeedStat st = v.figure("scenario." + t + ".success_rate");
+      c.values.back().push_back(st.n == 0 ? NAN : (std::isnan(st.mean) ? 0 : st.mean * 100));
     }
-    y += gap;
   }
-  for (size_t i = 0; i < vs.size(); ++i) {
-    s += fmt::format("<rect x=\"{}\" y=\"{}\" width=\"10\" height=\"10\" fill=\"{}\"/>"
-                     "<text x=\"{}\" y=\"{}\" font-size=\"11\">{}</text>",
-                     left, y + 2, kPalette[i % 8], left + 14, y + 11, esc(vs[i].variant));
-    y += 20;
-  }
-  return s + "</svg>";
+  return bar_chart(c);
 }
 
 struct CampaignData {
@@ -204,8 +144,8 @@ H campaign_page(const CampaignData& d, const Paper& paper) {
     b += fmt::format(
         "<tr class=\"ours\"><td>{}</td><td>criticvla (sim)</td><td>{}</td><td>{}</td><td>{}</td>"
         "<td>{}</td><td>{}</td><td>{}</td></tr>",
-        esc(v.variant), pm(v.figure("driving_score"), 1), pm(v.figure("success_rate"), 100),
-        pm(v.figure("efficiency"), 1), pm(v.figure("comfort"), 100), n,
+        esc(v.variant), mean_pm(v.figure("driving_score"), 1), mean_pm(v.figure("success_rate"), 100),
+        mean_pm(v.figure("efficiency"), 1), mean_pm(v.figure("comfort"), 100), n,
         v.incomplete_runs ? fmt::format("<span class=\"inc\">incomplete ({} of {} runs)</span>",
                                         v.incomplete_runs, n)
                           : "complete");
@@ -231,8 +171,8 @@ H campaign_page(const CampaignData& d, const Paper& paper) {
   b += "<th>Mean</th></tr></thead><tbody>";
   for (const auto& v : d.variants) {
     b += "<tr class=\"ours\"><td>" + esc(v.variant) + "</td><td>criticvla (sim)</td>";
-    for (const auto& a : order) b += "<td>" + pm(v.figure("ability." + a), 100) + "</td>";
-    b += "<td>" + pm(v.figure("ability.mean"), 100) + "</td></tr>";
+    for (const auto& a : order) b += "<td>" + mean_pm(v.figure("ability." + a), 100) + "</td>";
+    b += "<td>" + mean_pm(v.figure("ability.mean"), 100) + "</td></tr>";
   }
   if (paper.ok) {
     for (const auto& row : paper.j["table3_multi_ability"]["rows"]) {
@@ -425,7 +365,7 @@ H nightly_page(const std::vector<CampaignData>& nightly) {
     if (n >= 2) {
       Comparison c = compare_seeds(vals[n - 2], vals[n - 1]);
       b += fmt::format("<p class=\"{}\">newest {} vs previous {}: p = {}, {}</p>",
-                       c.regression ? "bad" : "ok", pm(st[n - 1], 1), pm(st[n - 2], 1),
+                       c.regression ? "bad" : "ok", mean_pm(st[n - 1], 1), mean_pm(st[n - 2], 1),
                        num(c.p, 4), c.regression ? "REGRESSION" : "no regression");
     }
   }
@@ -489,7 +429,8 @@ Result<SiteStats> build_site(Store& store, const std::string& out_dir, const Sit
   Paper paper = load_paper(opt.paper_results);
   auto cs = store.campaigns();
   if (!cs) return cs.status();
-  H index = "<h1>criticvla results</h1><p><a href=\"nightly.html\">Nightly dashboard</a></p>"
+  H index = "<h1>criticvla results</h1><p><a href=\"nightly.html\">Nightly dashboard</a> · "
+            "<a href=\"reproduction.html\">Reproduction of the paper</a></p>"
             "<div class=\"wrap\"><table id=\"campaigns\"><thead><tr><th>Campaign</th><th>Id</th>"
             "<th>Started</th><th>Finished</th><th>Runs</th><th>Tags</th></tr></thead><tbody>";
   std::vector<CampaignData> nightly;
@@ -550,7 +491,15 @@ Result<SiteStats> build_site(Store& store, const std::string& out_dir, const Sit
   });
   w = write_file(fs::path(out_dir) / "nightly.html", page("Nightly dashboard", nightly_page(nightly)));
   if (!w) return w;
-  stats.pages += 2;
+  ReproductionOptions ro;
+  ro.paper_results = opt.paper_results;
+  ro.core_indices = opt.core_indices;
+  auto repro = compute_reproduction(store, ro);
+  if (!repro) return repro.status();
+  w = write_file(fs::path(out_dir) / "reproduction.html",
+                 page("Reproduction of the CriticVLA paper", reproduction_html(*repro)));
+  if (!w) return w;
+  stats.pages += 3;
   return stats;
 }
 

@@ -7,7 +7,9 @@
 //   per-scenario success bar chart as inline SVG; reference rows from paper_results.json labelled
 //   "CARLA (paper)"), route-<run>-<route>.html (status, infraction timeline SVG from
 //   criticvla.events, key figures, speed profile and bird's-eye keyframes from the route's stored
-//   keyframe log, web/drilldown.h) and nightly.html (campaigns tagged "nightly").
+//   keyframe log, web/drilldown.h), nightly.html (campaigns tagged "nightly") and
+//   reproduction.html (the paper's experimental section from the study campaigns,
+//   web/reproduction.h), both linked from index.html.
 // - No scripts, no external resources: every page works from file:// without network. All text
 //   from the database or the paper file goes through html_escape().
 // - A missing or unreadable paper file only drops the reference rows (noted on the page).
@@ -27,6 +29,9 @@ std::string html_escape(const std::string& s);
 struct SiteOptions {
   std::string paper_results = "/work/shared/data/paper_results.json";
   bool route_pages = true;
+  // The b2d220 index of each core44 route, for reproduction.html's core-route restriction
+  // (web/reproduction.h ReproductionOptions); empty skips it.
+  std::vector<int> core_indices;
 };
 
 struct SiteStats {

@@ -18,6 +18,7 @@
 #include <set>
 
 #include "records.h"
+#include "theorem_report.h"
 #include "results/scoring.h"
 
 using namespace cvla;
@@ -366,13 +367,13 @@ PRAGMA user_version=1;
   auto ro = Store::open(db, Store::Mode::ReadOnly);
   ASSERT_FALSE(ro.is_ok());
   EXPECT_EQ(ro.message(), "db " + db +
-                              ": schema version 1 is older than this build's 2; open it "
+                              ": schema version 1 is older than this build's 3; open it "
                               "read-write once to migrate");
   EXPECT_TRUE(state(db) == before);
 
   auto s = open_rw(db);
   ASSERT_TRUE(s);
-  EXPECT_EQ(s->schema_version(), 2);
+  EXPECT_EQ(s->schema_version(), Store::current_schema_version());
   EXPECT_TRUE(s->campaigns()->at(0).tags.empty());
   auto fs = s->figures(1);
   ASSERT_TRUE(fs.is_ok()) << fs.message();
@@ -388,7 +389,7 @@ PRAGMA user_version=1;
   EXPECT_TRUE(s->put_frames(FrameLog{1, 2, nlohmann::json::array({1})}).is_ok());
   s.reset();
   Raw raw(db);
-  EXPECT_EQ(raw.text("PRAGMA user_version"), "2");
+  EXPECT_EQ(raw.text("PRAGMA user_version"), std::to_string(Store::current_schema_version()));
   EXPECT_EQ(raw.text("PRAGMA integrity_check"), "ok");
 }
 
@@ -433,7 +434,7 @@ TEST(Store, RefusesANewerSchemaWithoutTouchingTheFile) {
   for (auto mode : {Store::Mode::ReadWrite, Store::Mode::ReadOnly}) {
     auto s = Store::open(db, mode);
     ASSERT_FALSE(s.is_ok());
-    EXPECT_EQ(s.message(), "db " + db + ": schema version 99 is newer than this build's 2");
+    EXPECT_EQ(s.message(), "db " + db + ": schema version 99 is newer than this build's 3");
     EXPECT_TRUE(state(db) == before);
   }
 }
@@ -516,10 +517,105 @@ TEST(Store, ReadOnlyNeverWrites) {
     EXPECT_FALSE(st.add_run(run_of(cid)).is_ok());
     EXPECT_FALSE(st.finish_campaign(cid).is_ok());
     EXPECT_FALSE(st.put_frames(FrameLog{rid, 1, nlohmann::json::array()}).is_ok());
+    EXPECT_NE(st.put_analysis(StoredAnalysis{0, "theorem", "m", "", cvla::testing::theorem_report()}).message().find(
+                  "opened read-only"),
+              std::string::npos);
   }
   EXPECT_TRUE(state(db) == before);  // size, mtime and bytes
   auto again = open_rw(db);
   EXPECT_EQ(again->results(rid)->size(), 2u);
+}
+
+TEST(Store, AnalysesArePutAndTheNewestOfAKindIsRead) {
+  TempDir t;
+  std::string db = t.file("an.db");
+  {
+    auto s = open_rw(db);
+    auto none = s->newest_analysis("theorem");
+    ASSERT_TRUE(none.is_ok()) << none.message();
+    EXPECT_FALSE(none->has_value());
+    auto a = s->put_analysis({0, "theorem", "first.ckpt", "", cvla::testing::theorem_report("first.ckpt")});
+    ASSERT_TRUE(a.is_ok()) << a.message();
+    auto b = s->put_analysis({0, "theorem", "second.ckpt", "2026-01-02T03:04:05Z",
+                              cvla::testing::theorem_report("second.ckpt")});
+    ASSERT_TRUE(b.is_ok()) << b.message();
+    EXPECT_GT(*b, *a);
+    ASSERT_TRUE(s->put_analysis({0, "other_kind", "x", "", nlohmann::json{{"k", 1}}}).is_ok());
+  }
+  auto s = Store::open(db, Store::Mode::ReadOnly);
+  ASSERT_TRUE(s.is_ok()) << s.message();
+  auto got = (*s)->newest_analysis("theorem");
+  ASSERT_TRUE(got.is_ok()) << got.message();
+  ASSERT_TRUE(got->has_value());
+  EXPECT_EQ((*got)->name, "second.ckpt");
+  EXPECT_EQ((*got)->created_utc, "2026-01-02T03:04:05Z");
+  EXPECT_EQ((*got)->json, cvla::testing::theorem_report("second.ckpt"));
+  EXPECT_EQ((*got)->json["heldout_summary"]["bound_holds"], 258);
+  EXPECT_FALSE((*s)->newest_analysis("nothing_here")->has_value());
+}
+
+TEST(Store, AnalysesAreValidatedAndABadOneChangesNothing) {
+  TempDir t;
+  std::string db = t.file("bad.db");
+  auto s = open_rw(db);
+  auto expect_refused = [&](const StoredAnalysis& a, const std::string& why) {
+    auto r = s->put_analysis(a);
+    ASSERT_FALSE(r.is_ok()) << why;
+    EXPECT_NE(r.message().find(why), std::string::npos) << r.message();
+    EXPECT_EQ(r.message().find('\n'), std::string::npos);
+  };
+  nlohmann::json good = cvla::testing::theorem_report();
+  expect_refused({0, "", "m", "", good}, "analysis kind ''");
+  expect_refused({0, "Theorem", "m", "", good}, "expected 1..32 characters");
+  expect_refused({0, "theorem", "m", "yesterday", good}, "expected YYYY-MM-DDTHH:MM:SSZ");
+  expect_refused({0, "theorem", "m", "", nlohmann::json::array({1, 2})}, "not a JSON object");
+  nlohmann::json j = good;
+  j.erase("L_C");
+  expect_refused({0, "theorem", "m", "", j}, "field 'L_C' is missing");
+  j = good;
+  j["beta"]["mean"] = "high";
+  expect_refused({0, "theorem", "m", "", j}, "field 'beta.mean' is missing or not a number");
+  j = good;
+  j["histograms"]["L_Q"]["counts"] = nlohmann::json::array({1, -2});
+  expect_refused({0, "theorem", "m", "", j}, "histograms.L_Q.counts");
+  j = good;
+  j["histograms"]["beta"]["hi"] = -2.0;
+  expect_refused({0, "theorem", "m", "", j}, "lo must be below hi");
+  j = good;
+  j["heldout_summary"]["bound_holds"] = 301;
+  expect_refused({0, "theorem", "m", "", j}, "exceeds");
+  EXPECT_FALSE(s->newest_analysis("theorem")->has_value());
+  EXPECT_TRUE(check_theorem_json(good).is_ok());
+}
+
+TEST(Store, AVersion2FileIsReadAsItIsAndMigratesToAnalyses) {
+  TempDir t;
+  std::string db = t.file("v2.db");
+  int64_t rid;
+  {
+    auto s = open_rw(db);
+    rid = make_run(*s, make_campaign(*s), {0});
+    ASSERT_TRUE(*s->put_result(rid, 0, record(rec(0)), 1));
+  }
+  {
+    Raw raw(db);  // back to v2: v3 only added the analyses table
+    raw.exec("DROP INDEX analyses_by_kind; DROP TABLE analyses; PRAGMA user_version=2;");
+  }
+  FileState before = state(db);
+  {
+    auto ro = Store::open(db, Store::Mode::ReadOnly);
+    ASSERT_TRUE(ro.is_ok()) << ro.message();
+    EXPECT_EQ((*ro)->schema_version(), 2);
+    EXPECT_EQ((*ro)->figures(rid)->size(), 1u);
+    auto none = (*ro)->newest_analysis("theorem");
+    ASSERT_TRUE(none.is_ok()) << none.message();
+    EXPECT_FALSE(none->has_value());
+  }
+  EXPECT_TRUE(state(db) == before);
+  auto s = open_rw(db);
+  EXPECT_EQ(s->schema_version(), 3);
+  EXPECT_TRUE(s->put_analysis({0, "theorem", "m", "", cvla::testing::theorem_report()}).is_ok());
+  EXPECT_EQ(s->figures(rid)->size(), 1u);
 }
 
 TEST(Store, ReadersSeeNewResultsWhileTheWriterRuns) {
