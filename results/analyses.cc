@@ -51,7 +51,8 @@ Status check_theorem_json(const nlohmann::json& j) {
   if (Status st = need_object(j, "histograms", &h); !st) return st;
   for (const char* s : {"beta", "L_Q", "L_C"}) {
     std::string where = std::string("histograms.") + s;
-    if (Status st = need_object(*h, s, &o); !st) return Status::error("field '" + where + "' is missing or not an object");
+    if (Status st = need_object(*h, s, &o); !st)
+      return Status::error("field '" + where + "' is missing or not an object");
     if (Status st = need_numbers(*o, where, {"lo", "hi"}); !st) return st;
     if (!((*o)["lo"].get<double>() < (*o)["hi"].get<double>()))
       return Status::error(fmt::format("field '{}': lo must be below hi", where));

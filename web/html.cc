@@ -26,8 +26,7 @@ const char* kCss =
     ".holds{color:#070;font-weight:bold}.fails{color:#b00;font-weight:bold}"
     ".unclear{color:#a60;font-weight:bold}.notrun{color:#777;font-weight:bold}";
 
-const char* kPalette[] = {"#1f77b4", "#ff7f0e", "#2ca02c", "#d62728",
-                          "#9467bd", "#8c564b", "#e377c2", "#7f7f7f"};
+const char* kPalette[] = {"#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f"};
 
 }  // namespace
 
@@ -35,8 +34,7 @@ std::string page(const std::string& title, const std::string& body) {
   return "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
          "<meta name=\"viewport\" content=\"width=device-width,initial-scale=1\">"
          "<title>" +
-         html_escape(title) + "</title><style>" + kCss + "</style></head><body>\n" + body +
-         "\n</body></html>\n";
+         html_escape(title) + "</title><style>" + kCss + "</style></head><body>\n" + body + "\n</body></html>\n";
 }
 
 Status write_file(const std::string& path, const std::string& text) {
@@ -69,8 +67,8 @@ std::string bar_chart(const BarChart& c) {
   s += fmt::format("<text x=\"{}\" y=\"14\" font-size=\"12\">{}</text>", left, html_escape(c.title));
   int y = 24;
   for (size_t g = 0; g < c.groups.size(); ++g) {
-    s += fmt::format("<text x=\"{}\" y=\"{}\" font-size=\"11\" text-anchor=\"end\">{}</text>",
-                     left - 6, y + group_h / 2, html_escape(c.groups[g]));
+    s += fmt::format("<text x=\"{}\" y=\"{}\" font-size=\"11\" text-anchor=\"end\">{}</text>", left - 6,
+                     y + group_h / 2, html_escape(c.groups[g]));
     for (size_t i = 0; i < c.series.size(); ++i) {
       double raw = g < c.values.size() && i < c.values[g].size() ? c.values[g][i] : NAN;
       double v = std::isnan(raw) ? 0 : raw;
@@ -78,18 +76,18 @@ std::string bar_chart(const BarChart& c) {
       s += fmt::format(
           "<rect class=\"bar\" x=\"{}\" y=\"{}\" width=\"{:.1f}\" height=\"{}\" fill=\"{}\">"
           "<title>{} / {}: {}</title></rect>",
-          left, y, w, bar - 2, kPalette[i % 8], html_escape(c.series[i]), html_escape(c.groups[g]),
-          num(v, 1));
-      s += fmt::format("<text x=\"{:.1f}\" y=\"{}\" font-size=\"10\">{}</text>", left + w + 3,
-                       y + bar - 4, std::isnan(raw) ? "-" : num(v, 1));
+          left, y, w, bar - 2, kPalette[i % 8], html_escape(c.series[i]), html_escape(c.groups[g]), num(v, 1));
+      s += fmt::format("<text x=\"{:.1f}\" y=\"{}\" font-size=\"10\">{}</text>", left + w + 3, y + bar - 4,
+                       std::isnan(raw) ? "-" : num(v, 1));
       y += bar;
     }
     y += gap;
   }
   for (size_t i = 0; i < c.series.size(); ++i) {
-    s += fmt::format("<rect x=\"{}\" y=\"{}\" width=\"10\" height=\"10\" fill=\"{}\"/>"
-                     "<text x=\"{}\" y=\"{}\" font-size=\"11\">{}</text>",
-                     left, y + 2, kPalette[i % 8], left + 14, y + 11, html_escape(c.series[i]));
+    s += fmt::format(
+        "<rect x=\"{}\" y=\"{}\" width=\"10\" height=\"10\" fill=\"{}\"/>"
+        "<text x=\"{}\" y=\"{}\" font-size=\"11\">{}</text>",
+        left, y + 2, kPalette[i % 8], left + 14, y + 11, html_escape(c.series[i]));
     y += 20;
   }
   return s + "</svg>";

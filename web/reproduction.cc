@@ -17,8 +17,8 @@ namespace cvla::web {
 
 const std::vector<StudyCampaign>& study_campaigns() {
   static const std::vector<StudyCampaign> s = {
-      {"b2d220_main", "Tables 1 and 3, per-scenario gains", "table1_main", ""},
-      {"b2d220_critic_ablation", "Table 2 (critic ablation)", "table2_critic_ablation", ""},
+      {"b2d220_main", "Tables 1 and 3, Table 2's Stage-1 and Full rows, per-scenario gains", "table1_main", ""},
+      {"b2d220_critic_ablation", "Table 2's implicit and Base rows (critic ablation)", "table2_critic_ablation", ""},
       {"core44_steps", "Table 4 (refinement steps)", "table4_refinement_steps_core44", "agent.steps"},
       {"core44_noise", "Table 5 (noise on A0)", "table5_quality_of_A0_core44", "agent.noise"},
       {"core44_epochs", "Table 6 (critic epochs)", "table6_critic_epochs_core44", "agent.checkpoint_epoch"}};
@@ -27,10 +27,14 @@ const std::vector<StudyCampaign>& study_campaigns() {
 
 const char* verdict_text(Verdict v) {
   switch (v) {
-    case Verdict::Holds: return "holds";
-    case Verdict::DoesNotHold: return "does not hold";
-    case Verdict::Inconclusive: return "inconclusive at this seed spread";
-    case Verdict::NotRun: return "not run";
+    case Verdict::Holds:
+      return "holds";
+    case Verdict::DoesNotHold:
+      return "does not hold";
+    case Verdict::Inconclusive:
+      return "inconclusive at this seed spread";
+    case Verdict::NotRun:
+      return "not run";
   }
   return "?";
 }
@@ -51,8 +55,10 @@ Verdict verdict(Claim claim, const std::vector<double>& a, const std::vector<dou
   // compare_seeds(prev, now).regression: prev's mean is clearly above now's.
   const bool a_above = compare_seeds(a, b).regression, a_below = compare_seeds(b, a).regression;
   switch (claim) {
-    case Claim::Above: return a_above ? Verdict::Holds : a_below ? Verdict::DoesNotHold : Verdict::Inconclusive;
-    case Claim::Below: return a_below ? Verdict::Holds : a_above ? Verdict::DoesNotHold : Verdict::Inconclusive;
+    case Claim::Above:
+      return a_above ? Verdict::Holds : a_below ? Verdict::DoesNotHold : Verdict::Inconclusive;
+    case Claim::Below:
+      return a_below ? Verdict::Holds : a_above ? Verdict::DoesNotHold : Verdict::Inconclusive;
     case Claim::Close:
       if (std::fabs(sa.mean - sb.mean) <= std::max(sa.std, sb.std)) return Verdict::Holds;
       return a_above || a_below ? Verdict::DoesNotHold : Verdict::Inconclusive;
@@ -123,8 +129,7 @@ Result<Loaded> load_study(Store& store, const StudyCampaign& sc) {
 }
 
 // The per-run values of a run_figures metric of one variant, times `scale` (NaN skipped).
-std::vector<double> seed_values(const Loaded& l, const std::string& variant, const std::string& metric,
-                                double scale) {
+std::vector<double> seed_values(const Loaded& l, const std::string& variant, const std::string& metric, double scale) {
   std::vector<double> out;
   for (const auto& e : l.entries) {
     if (e.variant != variant) continue;
@@ -234,8 +239,9 @@ std::vector<nlohmann::json> sorted_rows(const nlohmann::json& t) {
       numeric = numeric && r[0].is_number();
     }
   if (numeric)
-    std::stable_sort(rows.begin(), rows.end(),
-                     [](const nlohmann::json& a, const nlohmann::json& b) { return a[0].get<double>() < b[0].get<double>(); });
+    std::stable_sort(rows.begin(), rows.end(), [](const nlohmann::json& a, const nlohmann::json& b) {
+      return a[0].get<double>() < b[0].get<double>();
+    });
   return rows;
 }
 
@@ -252,9 +258,11 @@ Section open_section(const std::string& id, const std::string& title, const Load
   return s;
 }
 
-const std::vector<std::pair<const char*, const char*>> kAbilityColumns = {
-    {"Merging", "Merging"}, {"Overtaking", "Overtaking"}, {"Emergency_Brake", "Emergency Brake"},
-    {"Give_Way", "Give Way"}, {"Traffic_Signs", "Traffic Signs"}};
+const std::vector<std::pair<const char*, const char*>> kAbilityColumns = {{"Merging", "Merging"},
+                                                                          {"Overtaking", "Overtaking"},
+                                                                          {"Emergency_Brake", "Emergency Brake"},
+                                                                          {"Give_Way", "Give Way"},
+                                                                          {"Traffic_Signs", "Traffic Signs"}};
 
 Section main_section(const Loaded& l, const Paper& paper) {
   Section s = open_section("main", "Main results (Table 1 and Table 3 shape, b2d220)", l);
@@ -273,11 +281,14 @@ Section main_section(const Loaded& l, const Paper& paper) {
     const nlohmann::json spread = pt->contains("criticvla_pm") ? (*pt)["criticvla_pm"] : nlohmann::json::object();
     for (const auto& row : (*pt)["rows"]) {
       bool ours = text_at(row, 0) == "CriticVLA";
-      auto sp = [&](const char* k) { return ours && spread.contains(k) && spread[k].is_number() ? spread[k].get<double>() : kNaN; };
-      t.rows.push_back({true,
-                        {text_at(row, 0), "CARLA (paper)", paper_pm(row, column(*pt, "DS"), sp("DS")),
-                         paper_pm(row, column(*pt, "SR"), sp("SR")), paper_pm(row, column(*pt, "Efficiency"), sp("Efficiency")),
-                         paper_pm(row, column(*pt, "Comfortness"), sp("Comfortness")), "3", "reference"}});
+      auto sp = [&](const char* k) {
+        return ours && spread.contains(k) && spread[k].is_number() ? spread[k].get<double>() : kNaN;
+      };
+      t.rows.push_back(
+          {true,
+           {text_at(row, 0), "CARLA (paper)", paper_pm(row, column(*pt, "DS"), sp("DS")),
+            paper_pm(row, column(*pt, "SR"), sp("SR")), paper_pm(row, column(*pt, "Efficiency"), sp("Efficiency")),
+            paper_pm(row, column(*pt, "Comfortness"), sp("Comfortness")), "3", "reference"}});
     }
   }
   s.tables.push_back(std::move(t));
@@ -291,7 +302,8 @@ Section main_section(const Loaded& l, const Paper& paper) {
   a.columns.push_back("n");
   for (const auto& v : l.variants) {
     TableRow r{false, {v.variant, "criticvla (sim)"}};
-    for (const auto& [key, label] : kAbilityColumns) r.cells.push_back(mean_pm(v.figure(std::string("ability.") + key), 100));
+    for (const auto& [key, label] : kAbilityColumns)
+      r.cells.push_back(mean_pm(v.figure(std::string("ability.") + key), 100));
     r.cells.push_back(mean_pm(v.figure("ability.mean"), 100));
     r.cells.push_back(std::to_string(v.runs.size()));
     a.rows.push_back(std::move(r));
@@ -315,31 +327,65 @@ Section main_section(const Loaded& l, const Paper& paper) {
   return s;
 }
 
-// Our variant of b2d220_critic_ablation -> the paper's row of Table 2.
-const std::vector<std::pair<std::string, std::string>> kAblationRows = {
-    {"stage1", "Stage-1 only"},
-    {"implicit", "Implicit critic"},
-    {"criticvla_base", "CriticVLA (Base CriticDrive)"},
-    {"criticvla_full", "CriticVLA (Full CriticDrive)"}};
+// The rows of Table 2: the ablation campaign adds the implicit and Base-critic rows; the Stage-1
+// and Full rows are b2d220_main's runs (campaigns/b2d220_critic_ablation.toml).
+struct AblationRow {
+  const char* campaign;
+  const char* variant;
+  const char* paper_row;
+};
+const AblationRow kAblationRows[] = {{"b2d220_main", "stage1", "Stage-1 only"},
+                                     {"b2d220_critic_ablation", "implicit", "Implicit critic"},
+                                     {"b2d220_critic_ablation", "criticvla_base", "CriticVLA (Base CriticDrive)"},
+                                     {"b2d220_main", "criticvla", "CriticVLA (Full CriticDrive)"}};
 
-Section ablation_section(const Loaded& l, const Paper& paper) {
-  Section s = open_section("critic-ablation", "Critic ablation (Table 2 shape, b2d220)", l);
+// A section that reads several campaigns: "not run" when none ran, "" when all are complete,
+// else "<name>: <status>" of each that is not.
+std::string combined_status(const std::vector<const Loaded*>& ls) {
+  bool none = true;
+  std::string out;
+  for (const Loaded* l : ls) {
+    std::string st = l->state.status();
+    none = none && st == "not run";
+    if (!st.empty()) out += (out.empty() ? "" : "; ") + l->state.name + ": " + st;
+  }
+  return none ? "not run" : out;
+}
+
+Section ablation_section(const Loaded& ablation, const Loaded& main, const Paper& paper) {
+  Section s;
+  s.id = "critic-ablation";
+  s.title = "Critic ablation (Table 2 shape, b2d220)";
+  s.campaign = ablation.state.name + ", " + main.state.name;
+  s.status = combined_status({&ablation, &main});
+  s.notes.push_back("The Stage-1 and Full rows are " + main.state.name +
+                    "'s stage1 and criticvla runs (the same agents, "
+                    "model and seeds); " +
+                    ablation.state.name + " adds the implicit critic and the Base-trained critic.");
   Table t;
   t.id = "table2";
   t.caption = "Table 2 shape: what the critic contributes";
-  t.columns = {"Variant", "Source", "DS", "SR (%)", "n", "Status"};
-  for (const auto& v : l.variants) {
-    std::string label = v.variant;
-    for (const auto& [ours, theirs] : kAblationRows)
-      if (ours == v.variant) label += " (" + theirs + ")";
+  t.columns = {"Variant", "Campaign", "Source", "DS", "SR (%)", "n", "Status"};
+  auto add = [&](const Loaded& l, const VariantSummary& v, const std::string& label) {
     t.rows.push_back({false,
-                      {label, "criticvla (sim)", mean_pm(v.figure("driving_score"), 1),
+                      {label, l.state.name, "criticvla (sim)", mean_pm(v.figure("driving_score"), 1),
                        mean_pm(v.figure("success_rate"), 100), std::to_string(v.runs.size()), run_status(v)}});
+  };
+  for (const auto& row : kAblationRows) {
+    const Loaded& l = row.campaign == main.state.name ? main : ablation;
+    if (const VariantSummary* v = l.variant(row.variant))
+      add(l, *v, std::string(row.variant) + " (" + row.paper_row + ")");
+  }
+  for (const auto& v : ablation.variants) {  // any further variant of the ablation campaign
+    bool listed = false;
+    for (const auto& row : kAblationRows)
+      listed = listed || (row.campaign == ablation.state.name && v.variant == row.variant);
+    if (!listed) add(ablation, v, v.variant);
   }
   if (const nlohmann::json* pt = paper.table("table2_critic_ablation"))
     for (const auto& row : (*pt)["rows"])
       t.rows.push_back({true,
-                        {text_at(row, 0), "CARLA (paper)",
+                        {text_at(row, 0), "", "CARLA (paper)",
                          paper_pm(row, column(*pt, "DS"), number_at(row, column(*pt, "DS_pm"))),
                          paper_pm(row, column(*pt, "SR"), number_at(row, column(*pt, "SR_pm"))), "3", "reference"}});
   s.tables.push_back(std::move(t));
@@ -355,7 +401,8 @@ struct AxisSectionSpec {
 };
 const AxisSectionSpec kAxisSections[] = {
     {"core44_steps", "refinement-steps", "Refinement steps (Table 4 shape, core44)", "table4", "Refinement steps"},
-    {"core44_noise", "noise", "Quality of A0: noise on the rough plan (Table 5 shape, core44)", "table5", "Noise sigma (m)"},
+    {"core44_noise", "noise", "Quality of A0: noise on the rough plan (Table 5 shape, core44)", "table5",
+     "Noise sigma (m)"},
     {"core44_epochs", "critic-epochs", "Critic training epochs (Table 6 shape, core44)", "table6", "Critic epochs"}};
 
 Section axis_section(const AxisSectionSpec& spec, const StudyCampaign& sc, const Loaded& l, const Paper& paper) {
@@ -388,21 +435,24 @@ Result<Section> core_proxy_section(Store& store, const Loaded& main, const Loade
   s.id = "core-proxy";
   s.title = "The core set as a proxy for the full suite";
   s.campaign = main.state.name + ", " + steps.state.name;
-  if (!main.state.found && !steps.state.found) s.status = "not run";
+  s.status = combined_status({&main, &steps});
   Table t;
   t.id = "core-proxy-table";
   t.caption = "SR of CriticVLA (one refinement step): core44 vs b2d220";
   t.columns = {"Measure", "Source", "SR (%)", "n", "Reads"};
   std::string one_step = steps.state.found ? variant_at(steps, "agent.steps", 1) : "";
-  SeedStat core = seed_stat(one_step.empty() ? std::vector<double>{} : seed_values(steps, one_step, "success_rate", 100));
+  SeedStat core =
+      seed_stat(one_step.empty() ? std::vector<double>{} : seed_values(steps, one_step, "success_rate", 100));
   SeedStat full = seed_stat(seed_values(main, "criticvla", "success_rate", 100));
   auto reads = [](const Loaded& l, const std::string& what) {
     std::string st = l.state.status();
     return l.state.name + " " + what + (st.empty() ? "" : " (" + st + ")");
   };
-  t.rows.push_back({false, {"core44", "criticvla (sim)", mean_pm(core, 1), std::to_string(core.n),
-                            reads(steps, one_step.empty() ? "steps = 1" : one_step)}});
-  t.rows.push_back({false, {"b2d220", "criticvla (sim)", mean_pm(full, 1), std::to_string(full.n), reads(main, "criticvla")}});
+  t.rows.push_back({false,
+                    {"core44", "criticvla (sim)", mean_pm(core, 1), std::to_string(core.n),
+                     reads(steps, one_step.empty() ? "steps = 1" : one_step)}});
+  t.rows.push_back(
+      {false, {"b2d220", "criticvla (sim)", mean_pm(full, 1), std::to_string(full.n), reads(main, "criticvla")}});
   // The b2d220 runs restricted to the 44 core routes, scored by the same score_run.
   std::vector<double> restricted;
   std::string note;
@@ -434,8 +484,9 @@ Result<Section> core_proxy_section(Store& store, const Loaded& main, const Loade
       note = fmt::format("a run planned only {} of the {} core routes", fewest, core_set.size());
   }
   SeedStat rs = seed_stat(restricted);
-  t.rows.push_back({false, {"b2d220 restricted to the 44 core routes", "criticvla (sim)", mean_pm(rs, 1),
-                            std::to_string(rs.n), reads(main, "criticvla") + (note.empty() ? "" : "; " + note)}});
+  t.rows.push_back({false,
+                    {"b2d220 restricted to the 44 core routes", "criticvla (sim)", mean_pm(rs, 1), std::to_string(rs.n),
+                     reads(main, "criticvla") + (note.empty() ? "" : "; " + note)}});
   double p_core = kNaN, p_full = kNaN;
   if (paper.j.is_object() && paper.j.contains("core_set_proxy") && paper.j["core_set_proxy"].is_object()) {
     const auto& c = paper.j["core_set_proxy"];
@@ -446,8 +497,8 @@ Result<Section> core_proxy_section(Store& store, const Loaded& main, const Loade
   }
   s.tables.push_back(std::move(t));
   if (core.n && full.n)
-    s.notes.push_back(fmt::format("core44 − b2d220: ours {} pp, paper {} pp.", num(core.mean - full.mean),
-                                  num(p_core - p_full)));
+    s.notes.push_back(
+        fmt::format("core44 − b2d220: ours {} pp, paper {} pp.", num(core.mean - full.mean), num(p_core - p_full)));
   return s;
 }
 
@@ -462,7 +513,8 @@ Section gains_section(const Loaded& l) {
   std::set<std::string> types;
   for (const VariantSummary* v : {s1, cv})
     for (const auto& [name, st] : v->figures)
-      if (name.rfind("scenario.", 0) == 0 && name.size() > 22 && name.compare(name.size() - 13, 13, ".success_rate") == 0)
+      if (name.rfind("scenario.", 0) == 0 && name.size() > 22 &&
+          name.compare(name.size() - 13, 13, ".success_rate") == 0)
         types.insert(name.substr(9, name.size() - 9 - 13));
   struct Gain {
     std::string type;
@@ -471,7 +523,8 @@ Section gains_section(const Loaded& l) {
   };
   std::vector<Gain> gains;
   for (const auto& type : types) {
-    Gain g{type, s1->figure("scenario." + type + ".success_rate"), cv->figure("scenario." + type + ".success_rate"), kNaN};
+    Gain g{type, s1->figure("scenario." + type + ".success_rate"), cv->figure("scenario." + type + ".success_rate"),
+           kNaN};
     if (g.a.n && g.b.n) g.gain = (g.b.mean - g.a.mean) * 100;
     gains.push_back(g);
   }
@@ -479,8 +532,9 @@ Section gains_section(const Loaded& l) {
     if (std::isnan(x.gain) != std::isnan(y.gain)) return std::isnan(y.gain);
     return !std::isnan(x.gain) && x.gain > y.gain;
   });
-  s.notes.push_back("Success rate per scenario type, mean over seeds; sorted by CriticVLA's gain over Stage-1 "
-                    "(percentage points). The paper publishes no per-scenario numbers.");
+  s.notes.push_back(
+      "Success rate per scenario type, mean over seeds; sorted by CriticVLA's gain over Stage-1 "
+      "(percentage points). The paper publishes no per-scenario numbers.");
   Table t;
   t.id = "scenario-gains-table";
   t.caption = "Success rate by scenario type (%)";
@@ -491,8 +545,9 @@ Section gains_section(const Loaded& l) {
   c.aria_label = "Per-scenario success rate, Stage-1 vs CriticVLA";
   c.series = {"stage1", "criticvla"};
   for (const auto& g : gains) {
-    t.rows.push_back({false, {g.type, mean_pm(g.a, 100), mean_pm(g.b, 100),
-                              std::isnan(g.gain) ? "-" : fmt::format("{:+.2f}", g.gain)}});
+    t.rows.push_back(
+        {false,
+         {g.type, mean_pm(g.a, 100), mean_pm(g.b, 100), std::isnan(g.gain) ? "-" : fmt::format("{:+.2f}", g.gain)}});
     c.groups.push_back(g.type);
     c.values.push_back({g.a.n ? g.a.mean * 100 : kNaN, g.b.n ? g.b.mean * 100 : kNaN});
   }
@@ -517,22 +572,28 @@ Result<Section> theorem_section(Store& store, const Paper& paper) {
     s.status = "stored analysis " + std::to_string((*a)->id) + " is unreadable: " + st.message();
     return s;
   }
-  auto str = [&](const char* k) { return j.contains(k) && j[k].is_string() ? j[k].get<std::string>() : std::string("-"); };
-  auto cnt = [&](const char* k) { return j.contains(k) && j[k].is_number() ? num(j[k].get<double>(), 0) : std::string("-"); };
-  s.notes.push_back(fmt::format("Analysis {} stored {}: model {}, data {}; {} training frames with {} actions, "
-                                "training action set T of {} actions.",
-                                (*a)->id, (*a)->created_utc, str("model"), str("data"), cnt("train_frames"),
-                                cnt("train_actions"), cnt("action_set")));
+  auto str = [&](const char* k) {
+    return j.contains(k) && j[k].is_string() ? j[k].get<std::string>() : std::string("-");
+  };
+  auto cnt = [&](const char* k) {
+    return j.contains(k) && j[k].is_number() ? num(j[k].get<double>(), 0) : std::string("-");
+  };
+  s.notes.push_back(
+      fmt::format("Analysis {} stored {}: model {}, data {}; {} training frames with {} actions, "
+                  "training action set T of {} actions.",
+                  (*a)->id, (*a)->created_utc, str("model"), str("data"), cnt("train_frames"), cnt("train_actions"),
+                  cnt("action_set")));
   Table k;
   k.id = "theorem-constants";
   k.caption = "beta, L_Q and L_C on training frames";
   k.columns = {"Quantity", "n", "mean", "median", "p05", "p95", "max", "used in the bound"};
   for (const char* q : {"beta", "L_Q", "L_C"}) {
     const auto& v = j[q];
-    k.rows.push_back({false,
-                      {q, num(v["n"].get<double>(), 0), num(v["mean"].get<double>(), 3), num(v["median"].get<double>(), 3),
-                       num(v["p05"].get<double>(), 3), num(v["p95"].get<double>(), 3), num(v["max"].get<double>(), 3),
-                       num(j["bound"][q].get<double>(), 3)}});
+    k.rows.push_back(
+        {false,
+         {q, num(v["n"].get<double>(), 0), num(v["mean"].get<double>(), 3), num(v["median"].get<double>(), 3),
+          num(v["p05"].get<double>(), 3), num(v["p95"].get<double>(), 3), num(v["max"].get<double>(), 3),
+          num(j["bound"][q].get<double>(), 3)}});
   }
   s.tables.push_back(std::move(k));
   Table b;
@@ -541,8 +602,9 @@ Result<Section> theorem_section(Store& store, const Paper& paper) {
   b.columns = {"beta", "Source", "Value"};
   b.rows.push_back({false, {"mean estimate", "criticvla (sim)", num(j["beta"]["mean"].get<double>(), 3)}});
   if (j.contains("beta_positive_share") && j["beta_positive_share"].is_number())
-    b.rows.push_back({false, {"share of samples > 0", "criticvla (sim)",
-                              num(j["beta_positive_share"].get<double>() * 100, 1) + " %"}});
+    b.rows.push_back(
+        {false,
+         {"share of samples > 0", "criticvla (sim)", num(j["beta_positive_share"].get<double>() * 100, 1) + " %"}});
   double paper_beta = paper.j.is_object() && paper.j.contains("beta_estimate") && paper.j["beta_estimate"].is_number()
                           ? paper.j["beta_estimate"].get<double>()
                           : kNaN;
@@ -550,7 +612,9 @@ Result<Section> theorem_section(Store& store, const Paper& paper) {
   s.tables.push_back(std::move(b));
   const auto& h = j["heldout_summary"];
   const double frames = h["frames"].get<double>();
-  auto share = [&](const char* key) { return frames > 0 ? num(100 * h[key].get<double>() / frames, 1) : std::string("-"); };
+  auto share = [&](const char* key) {
+    return frames > 0 ? num(100 * h[key].get<double>() / frames, 1) : std::string("-");
+  };
   Table t;
   t.id = "theorem-heldout";
   t.caption = "Theorem 1's bound on held-out frames (A0 = Stage-1, A1 = C(A0))";
@@ -597,27 +661,42 @@ struct FindingSpec {
 };
 
 const FindingSpec kFindings[] = {
-    {"Refinement beats Stage-1", Claim::Above,
+    {"Refinement beats Stage-1",
+     Claim::Above,
      {"b2d220_main", "criticvla", 0, "table2_critic_ablation", "CriticVLA (Full CriticDrive)"},
-     {"b2d220_main", "stage1", 0, "table2_critic_ablation", "Stage-1 only"}, false},
-    {"The language critic beats the implicit one", Claim::Above,
-     {"b2d220_critic_ablation", "criticvla_full", 0, "table2_critic_ablation", "CriticVLA (Full CriticDrive)"},
-     {"b2d220_critic_ablation", "implicit", 0, "table2_critic_ablation", "Implicit critic"}, false},
-    {"Full CriticDrive beats Base", Claim::Above,
-     {"b2d220_critic_ablation", "criticvla_full", 0, "table2_critic_ablation", "CriticVLA (Full CriticDrive)"},
-     {"b2d220_critic_ablation", "criticvla_base", 0, "table2_critic_ablation", "CriticVLA (Base CriticDrive)"}, false},
-    {"More critic epochs help", Claim::Above,
+     {"b2d220_main", "stage1", 0, "table2_critic_ablation", "Stage-1 only"},
+     false},
+    // Table 2's Full row is b2d220_main's criticvla (see kAblationRows).
+    {"The language critic beats the implicit one",
+     Claim::Above,
+     {"b2d220_main", "criticvla", 0, "table2_critic_ablation", "CriticVLA (Full CriticDrive)"},
+     {"b2d220_critic_ablation", "implicit", 0, "table2_critic_ablation", "Implicit critic"},
+     false},
+    {"Full CriticDrive beats Base",
+     Claim::Above,
+     {"b2d220_main", "criticvla", 0, "table2_critic_ablation", "CriticVLA (Full CriticDrive)"},
+     {"b2d220_critic_ablation", "criticvla_base", 0, "table2_critic_ablation", "CriticVLA (Base CriticDrive)"},
+     false},
+    {"More critic epochs help",
+     Claim::Above,
      {"core44_epochs", nullptr, 13, "table6_critic_epochs_core44", "13"},
-     {"core44_epochs", nullptr, 0, "table6_critic_epochs_core44", "0"}, true},
-    {"A second refinement step adds little", Claim::Close,
+     {"core44_epochs", nullptr, 0, "table6_critic_epochs_core44", "0"},
+     true},
+    {"A second refinement step adds little",
+     Claim::Close,
      {"core44_steps", nullptr, 2, "table4_refinement_steps_core44", "2"},
-     {"core44_steps", nullptr, 1, "table4_refinement_steps_core44", "1"}, false},
-    {"A third refinement step can hurt", Claim::Below,
+     {"core44_steps", nullptr, 1, "table4_refinement_steps_core44", "1"},
+     false},
+    {"A third refinement step can hurt",
+     Claim::Below,
      {"core44_steps", nullptr, 3, "table4_refinement_steps_core44", "3"},
-     {"core44_steps", nullptr, 2, "table4_refinement_steps_core44", "2"}, false},
-    {"Noise on A0 hurts", Claim::Below,
+     {"core44_steps", nullptr, 2, "table4_refinement_steps_core44", "2"},
+     false},
+    {"Noise on A0 hurts",
+     Claim::Below,
      {"core44_noise", nullptr, 1.0, "table5_quality_of_A0_core44", "1.0"},
-     {"core44_noise", nullptr, 0, "table5_quality_of_A0_core44", "0.0"}, false}};
+     {"core44_noise", nullptr, 0, "table5_quality_of_A0_core44", "0.0"},
+     false}};
 
 struct Metric {
   const char* name;   // run_figures name
@@ -635,7 +714,8 @@ std::string axis_of(const std::string& campaign) {
 
 std::string side_label(const SideSpec& s) {
   if (s.variant) return s.variant;
-  return fmt::format("{} = {}", axis_of(s.campaign), num(s.axis_value, s.axis_value == std::floor(s.axis_value) ? 0 : 1));
+  return fmt::format("{} = {}", axis_of(s.campaign),
+                     num(s.axis_value, s.axis_value == std::floor(s.axis_value) ? 0 : 1));
 }
 
 std::vector<Finding> findings(const std::map<std::string, Loaded>& loaded, const Paper& paper) {
@@ -661,7 +741,9 @@ std::vector<Finding> findings(const std::map<std::string, Loaded>& loaded, const
       f.claim = spec.claim;
       f.metric = m.label;
       f.kind = spec.kind;
-      f.source = la.state.name + ": " + side_label(spec.a) + " vs " + side_label(spec.b);
+      f.source = la.state.name == lb.state.name
+                     ? la.state.name + ": " + side_label(spec.a) + " vs " + side_label(spec.b)
+                     : la.state.name + " " + side_label(spec.a) + " vs " + lb.state.name + " " + side_label(spec.b);
       f.paper_a = paper_value(paper, spec.a.paper_table, spec.a.paper_row, m.paper);
       f.paper_b = paper_value(paper, spec.b.paper_table, spec.b.paper_row, m.paper);
       std::vector<double> a = va.empty() ? std::vector<double>{} : seed_values(la, va, m.name, m.scale);
@@ -688,7 +770,8 @@ std::vector<Finding> findings(const std::map<std::string, Loaded>& loaded, const
         }
         std::string at;
         for (const auto& v : values) at += (at.empty() ? "" : " / ") + v;
-        std::string trend = "trend over " + at + ": " + means + (rising ? ", rising at every step" : ", not rising at every step");
+        std::string trend =
+            "trend over " + at + ": " + means + (rising ? ", rising at every step" : ", not rising at every step");
         f.note = f.note.empty() ? trend : f.note + "; " + trend;
       }
       out.push_back(std::move(f));
@@ -701,17 +784,21 @@ std::vector<Finding> findings(const std::map<std::string, Loaded>& loaded, const
 
 const char* verdict_class(Verdict v) {
   switch (v) {
-    case Verdict::Holds: return "holds";
-    case Verdict::DoesNotHold: return "fails";
-    case Verdict::Inconclusive: return "unclear";
-    case Verdict::NotRun: return "notrun";
+    case Verdict::Holds:
+      return "holds";
+    case Verdict::DoesNotHold:
+      return "fails";
+    case Verdict::Inconclusive:
+      return "unclear";
+    case Verdict::NotRun:
+      return "notrun";
   }
   return "notrun";
 }
 
 std::string table_html(const Table& t) {
-  std::string b = "<h3>" + html_escape(t.caption) + "</h3><div class=\"wrap\"><table id=\"" + html_escape(t.id) +
-                  "\"><thead><tr>";
+  std::string b =
+      "<h3>" + html_escape(t.caption) + "</h3><div class=\"wrap\"><table id=\"" + html_escape(t.id) + "\"><thead><tr>";
   for (const auto& c : t.columns) b += "<th>" + html_escape(c) + "</th>";
   b += "</tr></thead><tbody>";
   for (const auto& r : t.rows) {
@@ -733,8 +820,8 @@ std::string histogram_svg(const Histogram& h) {
       "<svg id=\"{}\" class=\"histogram\" xmlns=\"http://www.w3.org/2000/svg\" viewBox=\"0 0 {} {}\" width=\"{}\" "
       "height=\"{}\" role=\"img\" aria-label=\"Histogram of {}\"><text x=\"{}\" y=\"14\" font-size=\"12\">{}</text>"
       "<text x=\"4\" y=\"{}\" font-size=\"10\">{}</text><text x=\"4\" y=\"{}\" font-size=\"10\">0</text>",
-      html_escape(h.id), L + W + 20, T + Hh + 40, L + W + 20, T + Hh + 40, html_escape(h.name), L,
-      html_escape(h.name), T + 8, top, T + Hh);
+      html_escape(h.id), L + W + 20, T + Hh + 40, L + W + 20, T + Hh + 40, html_escape(h.name), L, html_escape(h.name),
+      T + 8, top, T + Hh);
   for (size_t i = 0; i < h.counts.size(); ++i) {
     double bh = double(Hh) * double(h.counts[i]) / double(top);
     double x = L + W * double(i) / n;
@@ -767,11 +854,16 @@ std::string histogram_svg(const Histogram& h) {
 std::string md(const std::string& s) {
   std::string o;
   for (char c : s) {
-    if (c == '&') o += "&amp;";
-    else if (c == '<') o += "&lt;";
-    else if (c == '>') o += "&gt;";
-    else if (c == '|') o += "\\|";
-    else o += c;
+    if (c == '&')
+      o += "&amp;";
+    else if (c == '<')
+      o += "&lt;";
+    else if (c == '>')
+      o += "&gt;";
+    else if (c == '|')
+      o += "\\|";
+    else
+      o += c;
   }
   return o;
 }
@@ -820,7 +912,7 @@ Result<Reproduction> compute_reproduction(Store& store, const ReproductionOption
   };
   const Loaded& main = loaded.at("b2d220_main");
   r.sections.push_back(main_section(main, paper));
-  r.sections.push_back(ablation_section(loaded.at("b2d220_critic_ablation"), paper));
+  r.sections.push_back(ablation_section(loaded.at("b2d220_critic_ablation"), main, paper));
   for (const auto& spec : kAxisSections)
     r.sections.push_back(axis_section(spec, study(spec.campaign), loaded.at(spec.campaign), paper));
   auto proxy = core_proxy_section(store, main, loaded.at("core44_steps"), paper, opt.core_indices);
@@ -850,8 +942,8 @@ std::string reproduction_html(const Reproduction& r) {
     b += fmt::format(
         "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
         c.found ? fmt::format("<a href=\"campaign-{}.html\">{}</a>", c.id, html_escape(c.name)) : html_escape(c.name),
-        html_escape(i < study_campaigns().size() ? study_campaigns()[i].table : ""), c.found ? std::to_string(c.id) : "-",
-        html_escape(c.found ? c.started : "-"), c.runs,
+        html_escape(i < study_campaigns().size() ? study_campaigns()[i].table : ""),
+        c.found ? std::to_string(c.id) : "-", html_escape(c.found ? c.started : "-"), c.runs,
         c.found ? fmt::format("{} of {}", c.routes_done, c.routes_planned) : "-",
         st.empty() ? "complete" : "<span class=\"inc\">" + html_escape(st) + "</span>");
   }
@@ -876,18 +968,18 @@ std::string reproduction_html(const Reproduction& r) {
 }
 
 std::string reproduction_markdown(const Reproduction& r) {
-  std::string b = "## Reproduction of the CriticVLA paper\n\n"
-                  "Generated by `criticvla report reproduction --db F --markdown` (the same numbers as the "
-                  "report's reproduction.html). Rows \"CARLA (paper)\" are the paper's, measured in CARLA 0.9.15; "
-                  "ours are \"criticvla (sim)\".\n\n";
+  std::string b =
+      "## Reproduction of the CriticVLA paper\n\n"
+      "Generated by `criticvla report reproduction --db F --markdown` (the same numbers as the "
+      "report's reproduction.html). Rows \"CARLA (paper)\" are the paper's, measured in CARLA 0.9.15; "
+      "ours are \"criticvla (sim)\".\n\n";
   if (!r.paper_note.empty()) b += md(r.paper_note) + "\n\n";
   b += "| Campaign | Reproduces | Runs | Routes | Status |\n| :-- | :-- | --: | --: | :-- |\n";
   for (size_t i = 0; i < r.campaigns.size(); ++i) {
     const CampaignState& c = r.campaigns[i];
-    b += fmt::format("| {} | {} | {} | {} | {} |\n", md(c.name),
-                     md(i < study_campaigns().size() ? study_campaigns()[i].table : ""), c.runs,
-                     c.found ? fmt::format("{} of {}", c.routes_done, c.routes_planned) : "-",
-                     md(campaign_status_text(c)));
+    b += fmt::format(
+        "| {} | {} | {} | {} | {} |\n", md(c.name), md(i < study_campaigns().size() ? study_campaigns()[i].table : ""),
+        c.runs, c.found ? fmt::format("{} of {}", c.routes_done, c.routes_planned) : "-", md(campaign_status_text(c)));
   }
   b += "\n### Findings\n\n" + md(std::string("Verdict rule: ") + kVerdictRule) + "\n\n";
   for (const auto& f : r.findings) b += "- **" + md(verdict_text(f.verdict)) + "** — " + md(f.evidence()) + "\n";
@@ -903,8 +995,7 @@ std::string reproduction_markdown(const Reproduction& r) {
 
 std::string reproduction_text(const Reproduction& r) {
   std::string b;
-  for (const auto& c : r.campaigns)
-    b += fmt::format("campaign {}: {}\n", c.name, campaign_status_text(c));
+  for (const auto& c : r.campaigns) b += fmt::format("campaign {}: {}\n", c.name, campaign_status_text(c));
   for (const auto& f : r.findings) b += f.line() + "\n";
   return b;
 }

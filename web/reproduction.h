@@ -9,6 +9,8 @@
 //   (Store::find_campaign). A missing one (or one without runs) is "not run"; one whose planned
 //   routes lack results is "incomplete: n of m routes": its tables show what is there (DS and SR
 //   count a missing route as 0, as score_run does) and every finding that reads it is "not run".
+//   Table 2's Stage-1 and Full rows are b2d220_main's stage1 and criticvla runs (the ablation
+//   campaign adds only the implicit and Base-critic rows); the findings on the critic read them too.
 // - Every number comes from the existing scoring (score_stored_run, summarize_variants,
 //   score_run for the core-route restriction): mean ± sample std over the runs (seeds), n runs.
 // - verdict() is the one rule (kVerdictRule, stated on the page); see there.
@@ -36,7 +38,8 @@ struct StudyCampaign {
   const char* paper;  // its table in paper_results.json
   const char* axis;   // the sweep axis (a settings key), "" for named variants
 };
-// b2d220_main, b2d220_critic_ablation, core44_steps, core44_noise, core44_epochs.
+// b2d220_main, b2d220_critic_ablation, core44_steps, core44_noise, core44_epochs (the order of
+// scripts/study.sh).
 const std::vector<StudyCampaign>& study_campaigns();
 
 enum class Verdict { Holds, DoesNotHold, Inconclusive, NotRun };
@@ -98,11 +101,11 @@ struct Finding {
   std::string metric;  // "DS" or "SR (%)"
   std::string source;  // e.g. "b2d220_main: criticvla vs stage1"
   Claim kind = Claim::Above;
-  SeedStat a, b;       // scaled for display (SR in %)
-  double p = 1;        // Welch's p of a vs b
+  SeedStat a, b;  // scaled for display (SR in %)
+  double p = 1;   // Welch's p of a vs b
   double paper_a = kNaN, paper_b = kNaN;
   Verdict verdict = Verdict::NotRun;
-  std::string note;    // why not run; the trend
+  std::string note;              // why not run; the trend
   std::string evidence() const;  // the claim and the numbers behind the verdict, one line
   std::string line() const;      // evidence() and the verdict
 };
@@ -117,7 +120,7 @@ struct CampaignState {
 };
 
 struct Reproduction {
-  std::string paper_note;  // why reference rows are missing, "" when they are there
+  std::string paper_note;                // why reference rows are missing, "" when they are there
   std::vector<CampaignState> campaigns;  // study order
   std::vector<Section> sections;
   std::vector<Finding> findings;

@@ -1,6 +1,7 @@
 // The SQLite store: create / plan / put / duplicate / reopen / pending jobs; a v1 database made
 // by hand migrates forward; a newer schema, a corrupt file, a foreign SQLite file and a missing
-// file are refused with one line and left untouched; ReadOnly never writes; a writer killed
+// file are refused with one line and left untouched; ReadOnly never writes (and reads a v2 file as
+// it is); analyses are validated, put and read back newest first; a writer killed
 // with SIGKILL mid-loop leaves an intact file holding every result it had acknowledged.
 #include "results/store.h"
 

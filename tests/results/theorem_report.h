@@ -9,7 +9,7 @@ namespace cvla::testing {
 
 inline nlohmann::json theorem_report(const std::string& model = "out/train/s2_full/last.ckpt") {
   auto summary = [](int n, double mean, double median, double p05, double p95, double max) {
-    return nlohmann::json{{"n", n},         {"mean", mean}, {"p05", p05}, {"p25", median / 2},
+    return nlohmann::json{{"n", n},           {"mean", mean},   {"p05", p05}, {"p25", median / 2},
                           {"median", median}, {"p75", p95 / 2}, {"p95", p95}, {"max", max}};
   };
   std::vector<int64_t> beta(40, 0), lq(40, 0), lc(40, 0);
@@ -17,8 +17,14 @@ inline nlohmann::json theorem_report(const std::string& model = "out/train/s2_fu
   lq[0] = 259, lq[1] = 97, lq[5] = 60;
   lc[3] = 31, lc[9] = 48, lc[12] = 300;
   nlohmann::json held = nlohmann::json::array();
-  held.push_back({{"route", "train/0/seed0"}, {"q0", 1.0}, {"q1", 0.8333}, {"q_star", 1.0}, {"rho0", 0.1},
-                  {"d01", 6.1}, {"bound", 0.98}, {"holds", false}});
+  held.push_back({{"route", "train/0/seed0"},
+                  {"q0", 1.0},
+                  {"q1", 0.8333},
+                  {"q_star", 1.0},
+                  {"rho0", 0.1},
+                  {"d01", 6.1},
+                  {"bound", 0.98},
+                  {"holds", false}});
   return {{"model", model},
           {"data", "out/criticdrive_full.h5"},
           {"train_frames", 300},

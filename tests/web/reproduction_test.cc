@@ -3,6 +3,8 @@
 // each side of each boundary, "not run" / "incomplete", the page and its link, the Markdown twin,
 // the stored theorem analysis (put through the Store and through `analyze theorem --from-json`),
 // and escaping.
+#include "web/reproduction.h"
+
 #include <fmt/format.h>
 #include <gtest/gtest.h>
 #include <sqlite3.h>
@@ -17,7 +19,6 @@
 #include "results/store.h"
 #include "tests/results/records.h"
 #include "tests/results/theorem_report.h"
-#include "web/reproduction.h"
 #include "web/site.h"
 
 namespace cvla {
@@ -119,10 +120,14 @@ const double kMissing = -1;  // no result for this route
 std::string type_of(const std::string& suite, int route) {
   if (suite == "core44") return route == 0 ? "Accident" : "ParkingCutIn";
   switch (route) {
-    case 2: return "Accident";
-    case 4: return "ParkingCutIn";
-    case 5: return "HardBreakRoute";
-    default: return "ControlLoss";
+    case 2:
+      return "Accident";
+    case 4:
+      return "ParkingCutIn";
+    case 5:
+      return "HardBreakRoute";
+    default:
+      return "ControlLoss";
   }
 }
 
@@ -172,8 +177,9 @@ nlohmann::json steps(int k) { return {{"agent.steps", std::to_string(k)}}; }
 
 // Numbers (DS = mean RC over the routes; SR = share of RC 100):
 //   b2d220_main, routes 2 4 5 6: stage1 DS 55 55 70 (60.00 ± 8.66), SR 25 25 50 (33.33 ± 14.43);
-//     criticvla DS 85 85 100 (90.00 ± 8.66), SR 75 75 100 (83.33 ± 14.43); cruise one seed DS 40.
-//   b2d220_critic_ablation, route 2: DS = RC; stage1 50, implicit 92 ± 2, base 62 ± 4, full 62 ± 2.
+//     criticvla DS 85 (85.00 ± 0.00), SR 75 (75.00 ± 0.00) in every seed; cruise one seed DS 40.
+//   b2d220_critic_ablation (Table 2's implicit and Base rows; Stage-1 and Full are b2d220_main's),
+//     routes 2 4 5 6: implicit DS 100 SR 100 (± 0), criticvla_base DS 85 85 100 (90.00 ± 8.66).
 //   core44_steps, routes 0 1 (route 0 always succeeds): DS 70 / 86 / 86.5 / 81 (± 0 / 1 / 1 / 1),
 //     SR 50 everywhere.
 //   core44_noise, route 0: sigma 0 DS 82 ± 2, 0.5 DS 70 ± 0, 1 one seed DS 50.
@@ -182,12 +188,13 @@ void fill_study(Store& s) {
   add_campaign(s, "b2d220_main", "b2d220", {2, 4, 5, 6},
                {{"cruise", nlohmann::json::object(), {{40, 40, 40, 40}}},
                 {"stage1", nlohmann::json::object(), {{100, 40, 40, 40}, {100, 40, 40, 40}, {100, 100, 40, 40}}},
-                {"criticvla", steps(1), {{100, 100, 100, 40}, {100, 100, 100, 40}, {100, 100, 100, 100}}}});
-  add_campaign(s, "b2d220_critic_ablation", "b2d220", {2},
-               {{"stage1", nlohmann::json::object(), {{50}, {50}, {50}}},
-                {"implicit", {{"agent.mode", "implicit"}}, {{90}, {92}, {94}}},
-                {"criticvla_base", {{"agent.model", "models/criticvla_base.ckpt"}}, {{58}, {62}, {66}}},
-                {"criticvla_full", steps(1), {{60}, {62}, {64}}}});
+                {"criticvla", steps(1), {{100, 100, 100, 40}, {100, 100, 100, 40}, {100, 100, 100, 40}}}});
+  add_campaign(
+      s, "b2d220_critic_ablation", "b2d220", {2, 4, 5, 6},
+      {{"implicit", {{"agent.mode", "implicit"}}, {{100, 100, 100, 100}, {100, 100, 100, 100}, {100, 100, 100, 100}}},
+       {"criticvla_base",
+        {{"agent.model", "models/criticvla_base.ckpt"}},
+        {{100, 100, 100, 40}, {100, 100, 100, 40}, {100, 100, 100, 100}}}});
   add_campaign(s, "core44_steps", "core44", {0, 1},
                {{"steps=0", steps(0), {{100, 40}, {100, 40}, {100, 40}}},
                 {"steps=1", steps(1), {{100, 70}, {100, 72}, {100, 74}}},
@@ -207,13 +214,20 @@ std::string write_paper(const TempDir& t) {
   nlohmann::json p = {
       {"table1_main",
        {{"columns", {"method", "modality", "venue", "DS", "SR", "Efficiency", "Comfortness"}},
-        {"rows", {{"SimLingo", "C", "CVPR'25", 85.07, 67.27, 259.23, 33.67}, {"CriticVLA", "C", "-", 88.02, 73.33, 269.24, 36.45}}},
+        {"rows",
+         {{"SimLingo", "C", "CVPR'25", 85.07, 67.27, 259.23, 33.67},
+          {"CriticVLA", "C", "-", 88.02, 73.33, 269.24, 36.45}}},
         {"criticvla_pm", {{"DS", 0.17}, {"SR", 0.27}, {"Efficiency", 2.59}, {"Comfortness", 0.50}}}}},
       {"table3_multi_ability",
        {{"columns", {"method", "Merging", "Overtaking", "Emergency_Brake", "Give_Way", "Traffic_Signs", "Mean"}},
         {"rows", {{"CriticVLA", 61.28, 76.30, 88.33, 50.00, 81.06, 71.39}}},
-        {"criticvla_pm", {{"Merging", 1.30}, {"Overtaking", 1.28}, {"Emergency_Brake", 0.0}, {"Give_Way", 0.0},
-                          {"Traffic_Signs", 0.91}, {"Mean", 0.26}}}}},
+        {"criticvla_pm",
+         {{"Merging", 1.30},
+          {"Overtaking", 1.28},
+          {"Emergency_Brake", 0.0},
+          {"Give_Way", 0.0},
+          {"Traffic_Signs", 0.91},
+          {"Mean", 0.26}}}}},
       {"table2_critic_ablation",
        {{"columns", {"variant", "DS", "DS_pm", "SR", "SR_pm"}},
         {"rows",
@@ -222,7 +236,8 @@ std::string write_paper(const TempDir& t) {
           {"CriticVLA (Base CriticDrive)", 87.97, 0.29, 72.27, 0.46},
           {"CriticVLA (Full CriticDrive)", 88.02, 0.17, 73.33, 0.27}}}}},
       {"table4_refinement_steps_core44",
-       {{"columns", {"steps", "DS", "SR"}}, {"rows", {{0, 82.58, 61.36}, {1, 88.24, 72.73}, {2, 88.75, 75.00}, {3, 88.13, 70.45}}}}},
+       {{"columns", {"steps", "DS", "SR"}},
+        {"rows", {{0, 82.58, 61.36}, {1, 88.24, 72.73}, {2, 88.75, 75.00}, {3, 88.13, 70.45}}}}},
       {"table5_quality_of_A0_core44",
        {{"columns", {"sigma", "DS", "SR"}}, {"rows", {{1.0, 85.18, 62.79}, {0.5, 86.57, 70.45}, {0.0, 88.24, 72.73}}}}},
       {"table6_critic_epochs_core44",
@@ -305,6 +320,12 @@ TEST(Reproduction, StudyNamesAreThoseOfTheShippedSpecs) {
           << sc.name << " sweeps " << axis;
     }
   }
+  // The named variants the page reads (Tables 1-3, the findings, the per-scenario gains).
+  std::string main = slurp(fmt::format("{}/campaigns/b2d220_main.toml", CVLA_SOURCE_DIR));
+  for (const char* v : {"cruise", "expert", "stage1", "criticvla"})
+    EXPECT_TRUE(has(main, fmt::format("name = \"{}\"", v))) << v;
+  std::string ablation = slurp(fmt::format("{}/campaigns/b2d220_critic_ablation.toml", CVLA_SOURCE_DIR));
+  for (const char* v : {"implicit", "criticvla_base"}) EXPECT_TRUE(has(ablation, fmt::format("name = \"{}\"", v))) << v;
 }
 
 TEST(Reproduction, TablesFromTheStudyCampaigns) {
@@ -323,8 +344,8 @@ TEST(Reproduction, TablesFromTheStudyCampaigns) {
   EXPECT_EQ(s1[3], "33.33 ± 14.43");
   EXPECT_EQ(s1[4], "95.00 ± 0.00") << "efficiency: the min-speed mean of every route";
   EXPECT_EQ(s1[6], "3");
-  EXPECT_EQ(cv[2], "90.00 ± 8.66");
-  EXPECT_EQ(cv[3], "83.33 ± 14.43");
+  EXPECT_EQ(cv[2], "85.00 ± 0.00");
+  EXPECT_EQ(cv[3], "75.00 ± 0.00");
   EXPECT_EQ(cv[7], "complete");
   EXPECT_EQ(row(t1, "cruise")[2], "40.00 ± 0.00");
   auto paper_cv = row(t1, "CriticVLA", true);
@@ -339,12 +360,20 @@ TEST(Reproduction, TablesFromTheStudyCampaigns) {
   EXPECT_EQ(cv3.size(), 9u);
   EXPECT_EQ(row(t3, "CriticVLA", true)[2], "61.28 ± 1.30");
 
-  const auto& t2 = table(section(r, "critic-ablation"), "table2");
-  EXPECT_EQ(row(t2, "implicit (Implicit critic)")[2], "92.00 ± 2.00");
-  EXPECT_EQ(row(t2, "criticvla_base (CriticVLA (Base CriticDrive))")[2], "62.00 ± 4.00");
-  EXPECT_EQ(row(t2, "criticvla_full (CriticVLA (Full CriticDrive))")[3], "0.00 ± 0.00");
-  EXPECT_EQ(row(t2, "Stage-1 only", true)[2], "87.48 ± 0.72");
-  EXPECT_EQ(row(t2, "Stage-1 only", true)[3], "70.60 ± 1.45");
+  const auto& ablation = section(r, "critic-ablation");
+  EXPECT_EQ(ablation.status, "");
+  const auto& t2 = table(ablation, "table2");
+  ASSERT_GE(t2.rows.size(), 4u);
+  EXPECT_EQ(t2.rows[0].cells[0], "stage1 (Stage-1 only)") << "in the paper's row order";
+  EXPECT_EQ(t2.rows[0].cells[1], "b2d220_main");
+  EXPECT_EQ(t2.rows[0].cells[3], "60.00 ± 8.66");
+  EXPECT_EQ(row(t2, "implicit (Implicit critic)")[1], "b2d220_critic_ablation");
+  EXPECT_EQ(row(t2, "implicit (Implicit critic)")[3], "100.00 ± 0.00");
+  EXPECT_EQ(row(t2, "criticvla_base (CriticVLA (Base CriticDrive))")[3], "90.00 ± 8.66");
+  EXPECT_EQ(t2.rows[3].cells[0], "criticvla (CriticVLA (Full CriticDrive))");
+  EXPECT_EQ(t2.rows[3].cells[4], "75.00 ± 0.00");
+  EXPECT_EQ(row(t2, "Stage-1 only", true)[3], "87.48 ± 0.72");
+  EXPECT_EQ(row(t2, "Stage-1 only", true)[4], "70.60 ± 1.45");
 
   const auto& t4 = table(section(r, "refinement-steps"), "table4");
   ASSERT_GE(t4.rows.size(), 8u);
@@ -370,14 +399,14 @@ TEST(Reproduction, TablesFromTheStudyCampaigns) {
 
   const auto& proxy = table(section(r, "core-proxy"), "core-proxy-table");
   EXPECT_EQ(row(proxy, "core44")[2], "50.00 ± 0.00");
-  EXPECT_EQ(row(proxy, "b2d220")[2], "83.33 ± 14.43");
-  // Restricted to the core routes 2 and 6: seeds 50, 50, 100.
+  EXPECT_EQ(row(proxy, "b2d220")[2], "75.00 ± 0.00");
+  // Restricted to the core routes 2 (a success) and 6 (a failure) in every seed.
   auto restricted = row(proxy, "b2d220 restricted to the 44 core routes");
-  EXPECT_EQ(restricted[2], "66.67 ± 28.87");
+  EXPECT_EQ(restricted[2], "50.00 ± 0.00");
   EXPECT_TRUE(has(restricted[4], "planned only 2 of the 3 core routes")) << restricted[4];
   EXPECT_EQ(row(proxy, "core44", true)[2], "72.73");
   EXPECT_EQ(row(proxy, "b2d220", true)[2], "73.33");
-  EXPECT_TRUE(has(section(r, "core-proxy").notes.at(0), "ours -33.33 pp, paper -0.60 pp"));
+  EXPECT_TRUE(has(section(r, "core-proxy").notes.at(0), "ours -25.00 pp, paper -0.60 pp"));
 
   const auto& gains = section(r, "scenario-gains");
   const auto& g = table(gains, "scenario-gains-table");
@@ -385,9 +414,10 @@ TEST(Reproduction, TablesFromTheStudyCampaigns) {
   EXPECT_EQ(g.rows[0].cells, (std::vector<std::string>{"HardBreakRoute", "0.00 ± 0.00", "100.00 ± 0.00", "+100.00"}));
   EXPECT_EQ(g.rows[1].cells[0], "ParkingCutIn");
   EXPECT_EQ(g.rows[1].cells[3], "+66.67");
-  EXPECT_EQ(g.rows[2].cells[0], "ControlLoss");
-  EXPECT_EQ(g.rows[3].cells[0], "Accident");
-  EXPECT_EQ(g.rows[3].cells[3], "+0.00");
+  EXPECT_EQ(g.rows[2].cells[0], "Accident") << "equal gains in name order";
+  EXPECT_EQ(g.rows[2].cells[3], "+0.00");
+  EXPECT_EQ(g.rows[3].cells[0], "ControlLoss");
+  EXPECT_EQ(g.rows[3].cells[1], "0.00 ± 0.00");
   ASSERT_EQ(gains.charts.size(), 1u);
   EXPECT_EQ(gains.charts[0].groups[0], "HardBreakRoute") << "the chart in the table's order";
 
@@ -400,18 +430,23 @@ TEST(Reproduction, FindingsHaveVerdictsWithTheirNumbers) {
   ASSERT_EQ(r.findings.size(), 14u) << "seven findings, DS and SR each";
   const auto& ds = finding(r, "Refinement beats Stage-1", "DS");
   EXPECT_EQ(ds.verdict, Verdict::Holds);
-  EXPECT_NEAR(ds.a.mean, 90, 1e-9);
+  EXPECT_NEAR(ds.a.mean, 85, 1e-9);
   EXPECT_NEAR(ds.b.mean, 60, 1e-9);
   EXPECT_NEAR(ds.paper_a, 88.02, 1e-9);
   EXPECT_NEAR(ds.paper_b, 87.48, 1e-9);
   EXPECT_EQ(ds.line(),
-            "Refinement beats Stage-1 — DS, b2d220_main: criticvla vs stage1: 90.00 ± 8.66 vs 60.00 ± 8.66 (n 3 / 3), "
-            "Welch p = " + fmt::format("{:.3f}", ds.p) + "; paper 88.02 vs 87.48 — holds");
+            "Refinement beats Stage-1 — DS, b2d220_main: criticvla vs stage1: 85.00 ± 0.00 vs 60.00 ± 8.66 (n 3 / 3), "
+            "Welch p = " +
+                fmt::format("{:.3f}", ds.p) + "; paper 88.02 vs 87.48 — holds");
   EXPECT_LT(ds.p, 0.05);
   EXPECT_EQ(finding(r, "Refinement beats Stage-1", "SR (%)").verdict, Verdict::Holds);
-  EXPECT_EQ(finding(r, "The language critic beats the implicit one", "DS").verdict, Verdict::DoesNotHold);
-  EXPECT_EQ(finding(r, "The language critic beats the implicit one", "SR (%)").verdict, Verdict::Inconclusive);
-  EXPECT_EQ(finding(r, "Full CriticDrive beats Base", "DS").verdict, Verdict::Inconclusive);
+  const auto& language = finding(r, "The language critic beats the implicit one", "DS");
+  EXPECT_EQ(language.verdict, Verdict::DoesNotHold);
+  EXPECT_EQ(language.source, "b2d220_main criticvla vs b2d220_critic_ablation implicit");
+  EXPECT_NEAR(language.paper_b, 87.49, 1e-9);
+  EXPECT_EQ(finding(r, "The language critic beats the implicit one", "SR (%)").verdict, Verdict::DoesNotHold);
+  EXPECT_EQ(finding(r, "Full CriticDrive beats Base", "DS").verdict, Verdict::Inconclusive) << "85 vs 90 ± 8.66";
+  EXPECT_NEAR(finding(r, "Full CriticDrive beats Base", "SR (%)").paper_b, 72.27, 1e-9);
   const auto& epochs = finding(r, "More critic epochs help", "DS");
   EXPECT_EQ(epochs.verdict, Verdict::NotRun);
   EXPECT_TRUE(has(epochs.note, "core44_epochs incomplete: 3 of 4 routes")) << epochs.note;
@@ -433,7 +468,8 @@ TEST(Reproduction, PageIsWrittenAndLinkedFromTheIndex) {
   TempDir t;
   std::string db = study_db(t);
   std::string out = t.file("site");
-  Ran run = run_cmd(fmt::format("{} report --db {} --out {} --paper {}", CVLA_BINARY, q(db), q(out), q(write_paper(t))));
+  Ran run =
+      run_cmd(fmt::format("{} report --db {} --out {} --paper {}", CVLA_BINARY, q(db), q(out), q(write_paper(t))));
   ASSERT_EQ(run.rc, 0) << run.out;
   EXPECT_TRUE(has(slurp(out + "/index.html"), "href=\"reproduction.html\""));
   std::string p = slurp(out + "/reproduction.html");
@@ -464,7 +500,8 @@ TEST(Reproduction, AnEmptyStoreSaysNotRunEverywhere) {
     ASSERT_TRUE(s) << s.message();
   }
   std::string out = t.file("site");
-  Ran run = run_cmd(fmt::format("{} report --db {} --out {} --paper {}", CVLA_BINARY, q(db), q(out), q(write_paper(t))));
+  Ran run =
+      run_cmd(fmt::format("{} report --db {} --out {} --paper {}", CVLA_BINARY, q(db), q(out), q(write_paper(t))));
   ASSERT_EQ(run.rc, 0) << run.out;
   std::string p = slurp(out + "/reproduction.html");
   ASSERT_FALSE(p.empty());
@@ -502,8 +539,8 @@ TEST(Reproduction, MarkdownComesFromTheSameNumbers) {
   EXPECT_TRUE(has(md, "_incomplete: 3 of 4 routes_"));
   for (const auto& f : r.findings) EXPECT_TRUE(has(md, f.evidence())) << f.evidence();
   // The command prints the same findings (its core-route mapping is the real one, so compare those).
-  Ran cli = run_cmd(fmt::format("{} report reproduction --db {} --paper {} --markdown", CVLA_BINARY, q(db),
-                                q(write_paper(t))));
+  Ran cli = run_cmd(
+      fmt::format("{} report reproduction --db {} --paper {} --markdown", CVLA_BINARY, q(db), q(write_paper(t))));
   ASSERT_EQ(cli.rc, 0) << cli.out;
   for (const auto& f : r.findings) EXPECT_TRUE(has(cli.out, f.evidence())) << f.evidence();
   EXPECT_TRUE(has(cli.out, "| HardBreakRoute | 0.00 ± 0.00 | 100.00 ± 0.00 | +100.00 |"));
@@ -557,7 +594,8 @@ TEST(Reproduction, TheStoredTheoremReportIsShownAndPlotted) {
   ASSERT_EQ(th.histograms.size(), 3u);
   EXPECT_EQ(th.histograms[2].markers.size(), 2u) << "ours and the paper's beta";
   std::string p = web::reproduction_html(r);
-  for (const char* id : {"hist-L_Q", "hist-L_C", "hist-beta"}) EXPECT_TRUE(has(p, fmt::format("<svg id=\"{}\"", id))) << id;
+  for (const char* id : {"hist-L_Q", "hist-L_C", "hist-beta"})
+    EXPECT_TRUE(has(p, fmt::format("<svg id=\"{}\"", id))) << id;
   EXPECT_TRUE(has(p, "<rect class=\"bin\""));
   EXPECT_TRUE(has(p, "paper 0.100"));
   // A row that bypassed the store's validation is named, not drawn.
