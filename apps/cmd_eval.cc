@@ -51,6 +51,12 @@ void add_eval_commands(CLI::App& app) {
     model::CheckpointMeta meta;
     auto engine = model::Engine::load(o->model, nullptr, &meta);
     if (!engine) return fail(kExitBadInput, engine.message());
+    // An implicit critic is evaluated on its own path (no critique); the risk gate reads a critique.
+    if (meta.implicit_critic()) {
+      if (settings->gate_on_risk)
+        return fail(kExitBadInput, "--gate " + o->gate + ": " + o->model + " has an implicit critic, which writes no critique");
+      settings->mode = model::CriticMode::Implicit;
+    }
     nlohmann::json info;
     std::function<bool(int64_t)> file_split;
     auto data = open_train_data(o->data, &info, &file_split);

@@ -30,6 +30,12 @@ struct CheckpointMeta {
   std::string stage = "stage1";
   nlohmann::json manifest = nlohmann::json::object();
   nlohmann::json metrics = nlohmann::json::object();
+  // A Stage-2 checkpoint whose critic was trained without language (train stage2 --critic
+  // implicit): it only runs implicitly, and a language checkpoint only with language.
+  bool implicit_critic() const {
+    return stage == "stage2" &&
+           manifest.value("train_options", nlohmann::json::object()).value("critic", "") == "implicit";
+  }
 };
 
 struct ParameterCounts {

@@ -131,7 +131,7 @@ class ModelAgent : public Agent {
     // A critic trained without language (train stage2 --critic implicit) only runs implicitly, and
     // the other way round: the untrained path would refine with weights that never saw it.
     if (settings_.mode != CriticMode::None && meta.stage == "stage2") {
-      const bool implicit_ckpt = meta.manifest.value("train_options", nlohmann::json::object()).value("critic", "") == "implicit";
+      const bool implicit_ckpt = meta.implicit_critic();
       if (implicit_ckpt != (settings_.mode == CriticMode::Implicit))
         return Status::error(fmt::format("{}: checkpoint {} has {} critic; run it with agent.mode={}", me, path,
                                          implicit_ckpt ? "an implicit" : "a language", implicit_ckpt ? "implicit" : "critic"));

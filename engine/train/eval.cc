@@ -39,7 +39,8 @@ nlohmann::json OpenLoopReport::to_json() const {
   nlohmann::json out = {{"model", model_path}, {"stage", model_stage}, {"data", data},  {"split", split},
                         {"samples", samples},  {"routes", routes},     {"waypoint_l2", kinds_j},
                         {"seconds", seconds}};
-  if (critic) {
+  if (implicit) out["critique"] = "n/a (implicit critic)";
+  if (critic && !implicit) {
     nlohmann::json r = nlohmann::json::object();
     for (int i = 0; i < 6; ++i) {
       const auto& c = risks[static_cast<size_t>(i)];
@@ -85,6 +86,10 @@ std::string OpenLoopReport::to_text() const {
     s += "critique and refinement: n/a (the checkpoint's critic is not trained: stage " + model_stage + ")\n";
     return s;
   }
+  if (implicit) {
+    s += "critique: n/a (an implicit critic: the refinement reads no language)\n";
+    return s;
+  }
   s += "critique risks vs the annotator (generated from the sample's A0):\n";
   s += fmt::format("  {:<14} {:>9} {:>7} {:>9} {:>9}\n", "risk", "precision", "recall", "true", "predicted");
   for (int i = 0; i < 6; ++i) {
@@ -105,8 +110,9 @@ Result<OpenLoopReport> evaluate_open_loop(model::Engine& engine, const criticdri
   model::use_one_thread();
   OpenLoopReport rep;
   rep.critic = critic;
+  rep.implicit = critic && settings.mode == model::CriticMode::Implicit;
   model::EngineSettings s = settings;
-  s.mode = model::CriticMode::Language;
+  s.mode = rep.implicit ? model::CriticMode::Implicit : model::CriticMode::Language;
   auto& impl = engine.impl();
   auto& m = *impl.model;
   std::array<std::array<double, 8>, 4> acc{};  // per kind: stage1, input, refined, baseline (route, speed)
@@ -140,18 +146,20 @@ Result<OpenLoopReport> evaluate_open_loop(model::Engine& engine, const criticdri
         PlanBatch a1 = impl.critic_step(ctx, rough, s, &text, &wf, &steps, &tokens);
         v[2] = mean_l2(rough.route, gt.route), v[3] = mean_l2(rough.speed, gt.speed);
         v[4] = mean_l2(a1.route, gt.route), v[5] = mean_l2(a1.speed, gt.speed);
-        ++rep.critiques;
-        rep.well_formed += wf;
-        auto truth = parse_critique(smp.critique);
-        if (!truth)
-          return Status::error(fmt::format("sample {} ({} step {}): the annotator's {}", i, smp.route_key, smp.step,
-                                           truth.message()));
-        if (auto gen = parse_critique(text)) {
-          ++rep.parsed;
-          for (size_t r = 0; r < 6; ++r) {
-            auto& c = rep.risks[r];
-            bool p = gen->risks[r], t = truth->risks[r];
-            (p && t ? c.tp : p ? c.fp : t ? c.fn : c.tn) += 1;
+        if (!rep.implicit) {  // score the critique (the implicit critic writes none)
+          ++rep.critiques;
+          rep.well_formed += wf;
+          auto truth = parse_critique(smp.critique);
+          if (!truth)
+            return Status::error(fmt::format("sample {} ({} step {}): the annotator's {}", i, smp.route_key, smp.step,
+                                             truth.message()));
+          if (auto gen = parse_critique(text)) {
+            ++rep.parsed;
+            for (size_t r = 0; r < 6; ++r) {
+              auto& c = rep.risks[r];
+              bool p = gen->risks[r], t = truth->risks[r];
+              (p && t ? c.tp : p ? c.fp : t ? c.fn : c.tn) += 1;
+            }
           }
         }
       }

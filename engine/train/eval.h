@@ -48,6 +48,7 @@ struct OpenLoopReport {
   std::string model_path, model_stage, data, split;
   int64_t samples = 0, routes = 0;
   bool critic = false;                 // refinement and critique sections present
+  bool implicit = false;               // the implicit critic: refinement without language (no critique section)
   std::array<KindEval, 4> kinds;       // gt, mgs, epas, all
   std::array<RiskCounts, 6> risks;     // collision, speed, direction, pedestrian, stop_sign, traffic_light
   int64_t critiques = 0, well_formed = 0, parsed = 0;  // generated; parsed = risk line readable
@@ -56,8 +57,9 @@ struct OpenLoopReport {
   std::string to_text() const;
 };
 
-// Evaluates `indices` of `data` (ascending). `settings`: decoding options of the critic step
-// (mode is ignored: language; noise is not applied).
+// Evaluates `indices` of `data` (ascending). `settings`: decoding options of the critic step and
+// its mode: Implicit runs the implicit critic (no critique is generated or scored), any other
+// mode the language critic; noise is not applied.
 Result<OpenLoopReport> evaluate_open_loop(model::Engine& engine, const criticdrive::SampleSource& data,
                                           const std::vector<int64_t>& indices, bool critic,
                                           const model::EngineSettings& settings);

@@ -141,6 +141,16 @@ TEST(TrainCli, Stage1TrainsResumesAndEvalPrintsAllSections) {
   ASSERT_EQ(e.code, 0) << e.err;
   for (const char* s : {"waypoint L2", "gt ", "mgs ", "epas ", "precision", "well-formed critiques"})
     EXPECT_NE(e.out.find(s), std::string::npos) << s << "\n" << e.out;
+  // An implicit checkpoint is evaluated implicitly: refinement numbers, no critique section; the
+  // risk gate, which reads a critique, is refused for it.
+  CliRun ei = run_cli("eval open-loop --data synthetic:36 --model " + dir + "/s2i/last.ckpt");
+  ASSERT_EQ(ei.code, 0) << ei.err;
+  EXPECT_NE(ei.out.find("refined route"), std::string::npos) << ei.out;
+  EXPECT_NE(ei.out.find("critique: n/a (an implicit critic"), std::string::npos) << ei.out;
+  EXPECT_EQ(ei.out.find("precision"), std::string::npos) << ei.out;
+  CliRun eig = run_cli("eval open-loop --data synthetic:36 --model " + dir + "/s2i/last.ckpt --gate risk");
+  EXPECT_EQ(eig.code, 2);
+  EXPECT_NE(eig.err.find("has an implicit critic, which writes no critique"), std::string::npos) << eig.err;
   CliRun ej = run_cli("eval open-loop --data synthetic:36 --model " + dir + "/last.ckpt --json");
   ASSERT_EQ(ej.code, 0) << ej.err;
   auto j = nlohmann::json::parse(ej.out);
