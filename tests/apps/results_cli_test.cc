@@ -11,6 +11,7 @@
 #include <fstream>
 #include <nlohmann/json.hpp>
 #include <string>
+
 #include "tests/cli_run.h"
 
 namespace fs = std::filesystem;
@@ -35,10 +36,7 @@ nlohmann::json real_record(int route) {
   return nlohmann::json::parse(f);
 }
 
-std::string slurp(const std::string& path) {
-  std::ifstream f(path, std::ios::binary);
-  return std::string(std::istreambuf_iterator<char>(f), {});
-}
+using cvla::testing::slurp;
 
 std::string fingerprint(const std::string& path) {
   struct stat st {};

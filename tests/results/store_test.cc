@@ -7,6 +7,8 @@
 
 #include <fcntl.h>
 #include <gtest/gtest.h>
+
+#include "tests/cli_run.h"
 #include <signal.h>
 #include <sqlite3.h>
 #include <sys/stat.h>
@@ -75,10 +77,7 @@ Rec rec(int route, double rc = 100) {
   return r;
 }
 
-std::string slurp(const std::string& path) {
-  std::ifstream f(path, std::ios::binary);
-  return std::string(std::istreambuf_iterator<char>(f), {});
-}
+using cvla::testing::slurp;
 
 struct FileState {
   bool exists = false;

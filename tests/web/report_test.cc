@@ -2,6 +2,8 @@
 // Store API with hand-made records (tests/results/records.h), the binary run on it, the HTML read.
 #include <fmt/format.h>
 #include <gtest/gtest.h>
+
+#include "tests/cli_run.h"
 #include <sys/wait.h>
 
 #include <algorithm>
@@ -20,29 +22,9 @@ using testing::Rec;
 using testing::TempDir;
 namespace fs = std::filesystem;
 
-struct Ran {
-  int rc = -1;
-  std::string out;
-};
-
-Ran run_cmd(const std::string& cmd) {
-  Ran r;
-  FILE* p = popen((cmd + " 2>&1").c_str(), "r");
-  if (!p) return r;
-  char buf[4096];
-  size_t n;
-  while ((n = fread(buf, 1, sizeof buf, p)) > 0) r.out.append(buf, n);
-  int st = pclose(p);
-  r.rc = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
-  return r;
-}
-
-std::string slurp(const std::string& path) {
-  std::ifstream f(path, std::ios::binary);
-  std::stringstream s;
-  s << f.rdbuf();
-  return s.str();
-}
+using testing::Ran;
+using testing::run_cmd;
+using testing::slurp;
 
 std::string q(const std::string& s) { return "'" + s + "'"; }
 
