@@ -93,4 +93,31 @@ std::string bar_chart(const BarChart& c) {
   return s + "</svg>";
 }
 
+const nlohmann::json* PaperFile::table(const std::string& key) const {
+  if (!j.is_object() || !j.contains(key) || !j[key].is_object() || !j[key].contains("rows") ||
+      !j[key]["rows"].is_array())
+    return nullptr;
+  return &j[key];
+}
+
+PaperFile read_paper_file(const std::string& path) {
+  PaperFile p;
+  std::ifstream f(path);
+  if (!f) {
+    p.note = "reference rows unavailable (no " + path + ")";
+    return p;
+  }
+  try {
+    p.j = nlohmann::json::parse(f);
+    if (!p.j.is_object()) {
+      p.note = "reference rows unavailable (unexpected layout of " + path + ")";
+      p.j = nullptr;
+    }
+  } catch (const std::exception&) {
+    p.note = "reference rows unavailable (" + path + " is not JSON)";
+    p.j = nullptr;
+  }
+  return p;
+}
+
 }  // namespace cvla::web

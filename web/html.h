@@ -4,6 +4,7 @@
 // Contract: no scripts and no external resources; every text given (titles, labels) goes
 // through html_escape() here, so callers pass plain text.
 #pragma once
+#include <nlohmann/json.hpp>
 #include <string>
 #include <vector>
 
@@ -32,5 +33,15 @@ struct BarChart {
   std::vector<std::vector<double>> values;
 };
 std::string bar_chart(const BarChart& c);
+
+// The paper's published tables (paper_results.json). A missing or unreadable file leaves `j` null
+// and says why in `note` (the pages then show that note instead of the reference rows).
+struct PaperFile {
+  nlohmann::json j;
+  std::string note;
+  // The table under `key` when it has a "rows" array, else nullptr.
+  const nlohmann::json* table(const std::string& key) const;
+};
+PaperFile read_paper_file(const std::string& path);
 
 }  // namespace cvla::web

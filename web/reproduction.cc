@@ -152,33 +152,7 @@ std::string run_status(const VariantSummary& v) {
 
 // ---- the paper file ---------------------------------------------------------------------------
 
-struct Paper {
-  nlohmann::json j;
-  std::string note;
-  const nlohmann::json* table(const std::string& key) const {
-    if (!j.is_object() || !j.contains(key) || !j[key].is_object() || !j[key].contains("rows") ||
-        !j[key]["rows"].is_array())
-      return nullptr;
-    return &j[key];
-  }
-};
-
-Paper read_paper(const std::string& path) {
-  Paper p;
-  std::ifstream f(path);
-  if (!f) {
-    p.note = "reference rows unavailable (no " + path + ")";
-    return p;
-  }
-  try {
-    p.j = nlohmann::json::parse(f);
-    if (!p.j.is_object()) p.note = "reference rows unavailable (unexpected layout of " + path + ")";
-  } catch (const std::exception&) {
-    p.note = "reference rows unavailable (" + path + " is not JSON)";
-    p.j = nullptr;
-  }
-  return p;
-}
+using Paper = PaperFile;
 
 int column(const nlohmann::json& t, const std::string& name) {
   if (!t.contains("columns") || !t["columns"].is_array()) return -1;
@@ -896,7 +870,7 @@ std::string campaign_status_text(const CampaignState& c) {
 
 Result<Reproduction> compute_reproduction(Store& store, const ReproductionOptions& opt) {
   Reproduction r;
-  Paper paper = read_paper(opt.paper_results);
+  Paper paper = read_paper_file(opt.paper_results);
   r.paper_note = paper.note;
   std::map<std::string, Loaded> loaded;
   for (const auto& sc : study_campaigns()) {

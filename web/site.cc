@@ -46,26 +46,16 @@ std::string route_page_name(int64_t run, int route) {
   return fmt::format("route-{}-{}.html", run, route);
 }
 
-struct Paper {
+// The site's campaign pages need the paper's Tables 1 and 3.
+struct Paper : PaperFile {
   bool ok = false;
-  std::string note;
-  nlohmann::json j;
 };
 
 Paper load_paper(const std::string& path) {
   Paper p;
-  std::ifstream f(path);
-  if (!f) {
-    p.note = "reference rows unavailable (no " + path + ")";
-    return p;
-  }
-  try {
-    p.j = nlohmann::json::parse(f);
-    p.ok = p.j.contains("table1_main") && p.j.contains("table3_multi_ability");
-    if (!p.ok) p.note = "reference rows unavailable (unexpected layout of " + path + ")";
-  } catch (const std::exception& e) {
-    p.note = "reference rows unavailable (" + path + " is not JSON)";
-  }
+  static_cast<PaperFile&>(p) = read_paper_file(path);
+  p.ok = p.table("table1_main") && p.table("table3_multi_ability");
+  if (!p.ok && p.note.empty()) p.note = "reference rows unavailable (unexpected layout of " + path + ")";
   return p;
 }
 
