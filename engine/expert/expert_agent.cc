@@ -645,11 +645,16 @@ Result<AgentOutput> ExpertAgent::step(const SensorFrame& frame, const Privileged
       if ((a.box.center - ego.position).norm() < 25.0)
         near += fmt::format(" [{} ({:.1f},{:.1f}) y{:.2f} v{:.1f}]", a.id, a.box.center.x(), a.box.center.y(), a.box.yaw,
                             a.speed);
+    if (!shift.shifts.empty()) {
+      const LateralShift& ls = shift.shifts.front();
+      near += fmt::format(" shift[off {:.2f} from {:.1f} in {:.1f} hold {:.1f} out {:.1f}]", ls.offset, ls.start,
+                          ls.ramp_in, ls.hold_end, ls.ramp_out);
+    }
     fmt::print(stderr, "{}\n", near);
     fmt::print(stderr,
-               "t={:.2f} i={} s={:.1f} p=({:.1f},{:.1f}) v={:.2f} tgt={:.1f} lim={} shift={}{} fc={}@{:.2f}({:.1f},{:.1f}){}{} "
+               "t={:.2f} i={} s={:.1f} lat={:.2f} p=({:.1f},{:.1f}) v={:.2f} tgt={:.1f} lim={} shift={}{} fc={}@{:.2f}({:.1f},{:.1f}){}{} "
                "jc={}@{:.1f} jw={:.1f} cr={:.1f} thr={:.2f} brk={:.2f} st={:.2f}\n",
-               S.time, dbg.route_index, dbg.route_s, ego.position.x(), ego.position.y(), v, dbg.target_speed,
+               S.time, dbg.route_index, dbg.route_s, base_proj.lateral, ego.position.x(), ego.position.y(), v, dbg.target_speed,
                dbg.limiting, dbg.shift_state, dbg.shift_reason.empty() ? "" : "(" + dbg.shift_reason + ")",
                dbg.forecast_hit, dbg.forecast_t, dbg.forecast_rel.x(), dbg.forecast_rel.y(),
                dbg.hard_brake ? " HARD" : "", dbg.brisk ? " brisk" : "", dbg.junction_conflict, dbg.junction_t,
