@@ -157,6 +157,7 @@ Status LaneStream::spawn(Rng& rng) {
     return Status::error(fmt::format("stream {}: {}", prefix, e.what()));
   }
   cars_.push_back(id);
+  fresh_.push_back(id);
   gap_ = rng.uniform(gap_lo, gap_hi);
   return Status::ok();
 }
@@ -171,8 +172,14 @@ Status LaneStream::tick(const World& w, Rng& rng) {
     pending = libsumo::Simulation::getPendingVehicles();
   } catch (const std::exception&) {
   }
+  // Cars added since the last SUMO step are neither pending nor in the world yet (start() spawns
+  // the first one right before the first tick): they count as pending once. (Before, the first
+  // car was dropped here at once, and the next one spawned right behind it.)
+  const std::vector<std::string> fresh = std::move(fresh_);
+  fresh_.clear();
   for (const auto& id : cars_) {
-    bool is_pending = std::find(pending.begin(), pending.end(), id) != pending.end();
+    bool is_pending = std::find(pending.begin(), pending.end(), id) != pending.end() ||
+                      std::find(fresh.begin(), fresh.end(), id) != fresh.end();
     if (is_pending) {
       keep.push_back(id);
       if (id == cars_.back()) last_alive = true, last_pos = source_pos;
@@ -213,6 +220,7 @@ void LaneStream::stop() {
     }
   }
   cars_.clear();
+  fresh_.clear();
   running_ = false;
 }
 

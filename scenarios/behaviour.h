@@ -98,6 +98,7 @@ class LaneStream {
  private:
   Status spawn(Rng& rng);
   std::vector<std::string> cars_;
+  std::vector<std::string> fresh_;  // spawned since the last tick
   std::string route_;
   double gap_ = 0;
   int counter_ = 0;

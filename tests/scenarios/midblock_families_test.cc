@@ -272,6 +272,26 @@ TEST(MidblockFamilies, TwoWaysStreamRunsInTheOncomingLaneWithTheWrongLaneCheckOf
   EXPECT_TRUE(check_off);
 }
 
+// The stream's cars keep the drawn spacing (at least frequency_from, 32 m or more on these routes),
+// the first two included (the first car used to be lost right after its spawn, and the second
+// spawned right behind it).
+TEST(MidblockFamilies, TwoWaysStreamCarsKeepTheirSpacing) {
+  int idx = first_of("AccidentTwoWays");
+  double closest = 1e9;
+  int seen = 0;
+  drive(idx, [&](const World& w, const RouteCriteria&) {
+    std::vector<const ActorState*> stream;
+    for (const auto& a : w.actors())
+      if (a.id.rfind("sc_onc", 0) == 0 && a.speed > 5.0) stream.push_back(&a);
+    seen = std::max(seen, static_cast<int>(stream.size()));
+    for (size_t i = 0; i < stream.size(); ++i)
+      for (size_t j = i + 1; j < stream.size(); ++j)
+        closest = std::min(closest, (stream[i]->box.center - stream[j]->box.center).norm());
+  }, 1500, 0, {{"stop_at", "40"}});
+  EXPECT_GE(seen, 2);
+  EXPECT_GT(closest, 30.0);
+}
+
 TEST(MidblockFamilies, CyclistsRideOnTheRightOfTheEgoLane) {
   for (const std::string type : {"HazardAtSideLane", "HazardAtSideLaneTwoWays"}) {
     int idx = first_of(type);
