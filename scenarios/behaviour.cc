@@ -114,6 +114,34 @@ Status PosedVehicle::remove() const {
 
 // ---- LaneStream ---------------------------------------------------------------------------------
 
+namespace {
+
+// B-oncoming (bench2drive_scenarios.md): the stream's cars brake for vehicles ahead, detected
+// 10 m + 1.6 s x speed ahead within their own width.
+constexpr double kStreamDetectBase = 10.0;  // m
+constexpr double kStreamDetectTime = 1.6;   // s
+// How hard they brake for the ego: a full stop (the original's cars set their speed to the
+// hazard's at once; a car brakes with about 8 m/s^2 at most).
+constexpr double kStreamHazardDecel = 8.0;  // m/s^2
+
+// Is any part of the ego, facing the car `a`, in `lane` (the car's) ahead of it within its
+// detection range? (An ego going the car's way is a leader that SUMO's car-following handles.)
+bool ego_ahead_in_lane(const World& w, const Lane& lane, const ActorState& a) {
+  if (std::cos(wrap_angle(w.ego().yaw - a.box.yaw)) > 0.0) return false;
+  const PolylineProjection pc = lane.shape.project(a.box.center);
+  const double front = pc.s + a.box.half_length;
+  const double reach = kStreamDetectBase + kStreamDetectTime * a.speed;
+  double s_min = std::numeric_limits<double>::infinity(), s_max = -s_min, l_min = s_min, l_max = -s_min;
+  for (const Vec2& c : w.ego().box().corners()) {
+    const PolylineProjection pr = lane.shape.project(c);
+    s_min = std::min(s_min, pr.s), s_max = std::max(s_max, pr.s);
+    l_min = std::min(l_min, pr.lateral), l_max = std::max(l_max, pr.lateral);
+  }
+  return s_max > front && s_min < front + reach && l_min < a.box.half_width && l_max > -a.box.half_width;
+}
+
+}  // namespace
+
 Status LaneStream::start(Rng& rng) {
   if (running_) return Status::ok();
   try {
@@ -197,6 +225,19 @@ Status LaneStream::tick(const World& w, Rng& rng) {
       if (ignore_everything) {
         for (const auto& c : w.contacts())
           if (c.other_id == id) libsumo::Vehicle::setSpeedMode(id, 31);
+      } else if (int li = w.lanes().find(lane); li >= 0 && l == lane) {
+        const bool detected = ego_ahead_in_lane(w, w.lanes().lane(li), *a);
+        auto it = std::find(braking_.begin(), braking_.end(), id);
+        const bool braking = it != braking_.end();
+        if (detected && !braking) {
+          libsumo::Vehicle::setDecel(id, kStreamHazardDecel);
+          libsumo::Vehicle::setSpeed(id, 0.0);
+          braking_.push_back(id);
+        } else if (!detected && braking) {
+          libsumo::Vehicle::setDecel(id, libsumo::VehicleType::getDecel("vt_" + prefix));
+          libsumo::Vehicle::setSpeed(id, speed);
+          braking_.erase(it);
+        }
       }
       if (id == cars_.back()) {
         last_alive = true;
@@ -208,6 +249,9 @@ Status LaneStream::tick(const World& w, Rng& rng) {
     keep.push_back(id);
   }
   cars_ = keep;
+  braking_.erase(std::remove_if(braking_.begin(), braking_.end(),
+                                [&](const std::string& id) { return std::find(keep.begin(), keep.end(), id) == keep.end(); }),
+                 braking_.end());
   if (!last_alive || last_pos - source_pos > gap_) return spawn(rng);
   return Status::ok();
 }
@@ -221,6 +265,7 @@ void LaneStream::stop() {
   }
   cars_.clear();
   fresh_.clear();
+  braking_.clear();
   running_ = false;
 }
 

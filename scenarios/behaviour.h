@@ -79,8 +79,13 @@ struct PosedVehicle {
 
 // A scripted stream of vehicles on one lane (B-oncoming of the TwoWays scenarios, and any
 // lane flow): cars spawn at `source_pos` of `lane` whenever the previous one is U(gap_lo, gap_hi)
-// metres past the source, drive at `speed` (SUMO car-following: they brake for what is ahead,
-// the ego included) and are deleted past `sink_pos` (or when they leave the lane).
+// metres past the source, drive at `speed` (SUMO car-following: they brake for what is ahead)
+// and are deleted past `sink_pos` (or when they leave the lane). Unless they ignore everything,
+// they also brake to a stop for the ego when any part of it is in their lane ahead within
+// 10 m + 1.6 s x speed (the spec's B-oncoming detection), and drive on once it is not: SUMO's own
+// car-following cannot do that for an ego that faces them (it sees the ego as a leader driving
+// away at the ego's speed, its body reaching 4.9 m toward them), so without this they run into an
+// ego that comes toward them.
 class LaneStream {
  public:
   std::string prefix = "sc_onc";
@@ -99,6 +104,7 @@ class LaneStream {
   Status spawn(Rng& rng);
   std::vector<std::string> cars_;
   std::vector<std::string> fresh_;  // spawned since the last tick
+  std::vector<std::string> braking_;  // cars told to stop for the ego
   std::string route_;
   double gap_ = 0;
   int counter_ = 0;

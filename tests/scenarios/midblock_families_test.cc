@@ -292,6 +292,37 @@ TEST(MidblockFamilies, TwoWaysStreamCarsKeepTheirSpacing) {
   EXPECT_GT(closest, 30.0);
 }
 
+// B-oncoming: the stream's cars stop for an ego that comes toward them in their lane (SUMO's
+// car-following alone takes it for a leader driving away). The expert passes the accident
+// through the oncoming lane of AccidentTwoWays route 70, where the stream's first car meets it
+// out there: it stops well short of the ego and nobody collides.
+TEST(MidblockFamilies, TwoWaysStreamStopsForTheEgoInItsLane) {
+  const int idx = b2d220_indices_of("AccidentTwoWays")[2];
+  RouteJob job;
+  job.suite = "b2d220";
+  job.route = idx;
+  job.agent = "expert";
+  job.settings = {{"sim.camera", "off"}};
+  job.cache_dir = cache();
+  double closest = 1e9;  // m between the ego and a stream car it faces in their lane
+  bool met = false;
+  auto r = run_route_job(job, [&](const World& w, const SensorFrame&, const AgentOutput*) {
+    const EgoState& e = w.ego();
+    for (const auto& a : w.actors()) {
+      if (a.id.rfind("sc_onc", 0) != 0 || std::cos(wrap_angle(a.box.yaw - e.yaw)) > -0.8) continue;
+      const Vec2 rel = a.box.center - e.position;
+      const double ahead = rel.dot(e.forward()), side = std::abs(rel.dot(Vec2(-e.forward().y(), e.forward().x())));
+      if (ahead < 0 || side > 1.5) continue;  // not ahead of us in line
+      met = met || ahead < 40.0;
+      closest = std::min(closest, ahead - e.half_length - a.box.half_length);
+    }
+  });
+  ASSERT_TRUE(r.is_ok()) << r.message();
+  EXPECT_TRUE(met) << "a stream car came toward the ego in its lane";
+  EXPECT_GT(closest, 3.0);
+  EXPECT_EQ(count(r->events, InfractionKind::CollisionVehicle), 0);
+}
+
 TEST(MidblockFamilies, CyclistsRideOnTheRightOfTheEgoLane) {
   for (const std::string type : {"HazardAtSideLane", "HazardAtSideLaneTwoWays"}) {
     int idx = first_of(type);
