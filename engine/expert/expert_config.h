@@ -148,9 +148,13 @@ constexpr double kOncomingSafetyGap = 15.0;      // m an oncoming car must still
 constexpr double kOncomingTimeMargin = 1.5;      // s added to the overtake duration
 constexpr double kOvertakePatience = 20.0;       // s waiting, then the oncoming stream is expected to brake
 constexpr double kCoopReaction = 0.7;            // s before a car that brakes for us does
-// In the oncoming lane on a committed pass, an oncoming car that sees us brakes (SUMO's
-// car-following); stopping early in its lane would leave us nose to nose for good.
+// In the oncoming lane on a committed pass, an oncoming car that sees us brakes (the B-oncoming
+// streams stop for us); stopping early in its lane would leave us nose to nose for good.
 constexpr double kOncomingCoopDecel = 3.0;       // m/s^2 (harder assumptions end in collisions)
+// Out in the oncoming lane with oncoming traffic ahead (it stops short of us): back into our lane
+// once the rear is this far past the site, on the tightest ramp, or we meet it nose to nose with
+// no room left to turn in (and neither of us can move).
+constexpr double kOncomingClearBack = 1.0;       // m
 constexpr double kSameDirRearTtc = 4.0;          // s: a car behind in the target lane
 constexpr double kSameDirRearGap = 8.0;          // m
 constexpr double kSameDirFrontGap = 8.0;         // m beyond the site

@@ -285,6 +285,36 @@ ShiftDecision LaneShiftPlanner::decide(const ShiftInput& in) {
         double need = f.s_max + hl + kShiftClearBack;
         if (f.s_min < A.shift.hold_end + kClusterGap && need > A.shift.hold_end) A.shift.hold_end = need;
       }
+      // Oncoming traffic ahead while we are out in its lane: it brakes for us, and stops short of
+      // us; we head back as soon as our rear is past the site, on the tightest ramp (slowing down
+      // for it), so that we are out of its lane before we reach it.
+      if (A.oncoming && !A.hurried && s_ego > A.shift.start + A.shift.ramp_in) {
+        const double t_end = (A.shift.end() - s_ego) / std::max(ego.speed, 1.0);
+        bool threat = false, moving_site = false;
+        double site_end = -kInf;
+        for (size_t i = 0; i < actors.size(); ++i) {
+          if (!near[i]) continue;
+          const RouteBox& rb = boxes[i];
+          if (is_passable_obstacle(actors[i], in.target_speed)) {
+            if (in_band(rb.f, 0.0, pass_half) && rb.f.s_max > A.site_start - 1.0 && rb.f.s_min < A.shift.hold_end) {
+              site_end = std::max(site_end, rb.f.s_max);
+              moving_site |= rb.along > kStaticSpeed;
+            }
+            continue;
+          }
+          if (actors[i].kind != ActorKind::Vehicle) continue;
+          if (std::abs(rb.f.lat_center - A.shift.offset) > A.lane_width / 2 + 0.5) continue;
+          if (rb.f.s_min < s_ego + hl || rb.along > 0.5) continue;  // behind our front, or going our way
+          if (rb.f.s_min < A.shift.end() + kOncomingSafetyGap + std::max(0.0, -rb.along) * t_end) threat = true;
+        }
+        const double back = std::max(s_ego, site_end + hl + kOncomingClearBack);
+        if (threat && !moving_site && site_end > -kInf && back < A.shift.hold_end) {
+          A.shift.hold_end = back;
+          A.shift.ramp_out = std::min(A.shift.ramp_out, min_ramp(A.shift.offset, ego.speed));
+          A.hurried = true;
+          d.reason += "hurry_back ";
+        }
+      }
       // Abort an oncoming overtake that became unsafe only while we can still wait properly:
       // in our lane and at least the waiting gap behind the site.
       if (A.oncoming && std::abs(in.ego_lateral) < kOvertakeAbortLateral &&
@@ -486,7 +516,10 @@ ShiftDecision LaneShiftPlanner::decide(const ShiftInput& in) {
       ok = front_gap <= kOncomingCommitDistance && oncoming_clear(c.offset, c.width, end, site.members);
     }
     if (!ok) {
-      why(front_gap > (c.kind == 2 ? kOncomingCommitDistance : kSameDirCommitDistance) ? "far" : "traffic");
+      if (front_gap > (c.kind == 2 ? kOncomingCommitDistance : kSameDirCommitDistance))
+        why(fmt::format("far{:.0f}", front_gap).c_str());
+      else
+        why("traffic");
       continue;
     }
     Active A;

@@ -64,6 +64,7 @@ class LaneShiftPlanner {
     std::string ev_id;
     double lane_width = 3.5;
     double site_start = 0.0;  // route s of the site's first obstacle
+    bool hurried = false;     // the way back was cut short for oncoming traffic
   };
   std::optional<Active> active_;
 };

@@ -546,6 +546,48 @@ TEST(ExpertLaneShift, OncomingLaneOnlyWhenTheOvertakeSpanIsClear) {
   }
 }
 
+// Out in the oncoming lane beside a parked car, an oncoming car appears and stops for us (as the
+// B-oncoming streams do: it brakes hard once we are in its lane within 10 m + 1.6 s x speed). The
+// expert heads back as soon as it is past the parked car, on a short ramp, instead of meeting it
+// nose to nose in its lane with no room left to turn in; nobody touches.
+TEST(ExpertLaneShift, HeadsBackEarlyWhenAnOncomingCarStopsForIt) {
+  Road r = straight_road("oncoming");
+  ActorState car = actor("parked", ActorKind::Vehicle, {45, 0}, 0.0, 0.0, 2.3, 0.93, ActorRole::Scenario);
+  car.future.clear();
+  auto a = make_expert(r);
+  EgoState e = ego_at(25, 0.0);
+  bool appeared = false, hurried = false, overlap = false;
+  double ox = 0.0, ov = 12.0, min_gap_in_lane = 1e9;
+  for (int k = 0; k < 600; ++k) {
+    const double t = k * 0.05;
+    PrivilegedSnapshot s = snap(r, e, t);
+    s.actors = {car};
+    if (!appeared && e.position.y() > 3.0) appeared = true, ox = e.position.x() + 45.0;
+    if (appeared) {
+      // It brakes for an ego in its lane ahead within its detection range, else drives on.
+      const double gap = (ox - 2.3) - (e.position.x() + e.half_length);
+      const bool ego_in_lane = e.position.y() + e.half_width > kLaneWidth - 0.93;
+      ov = (ego_in_lane && gap < 10.0 + 1.6 * ov) ? std::max(0.0, ov - 8.0 * 0.05) : std::min(12.0, ov + 2.6 * 0.05);
+      ox -= ov * 0.05;
+      ActorState oc = actor("onc", ActorKind::Vehicle, {ox, kLaneWidth}, kPi, ov, 2.3, 0.93);
+      s.actors.push_back(oc);
+      overlap |= boxes_overlap(e.box(), oc.box);
+      if (ego_in_lane && gap > -5.0) min_gap_in_lane = std::min(min_gap_in_lane, gap);
+    }
+    AgentOutput o = step(*a, s);
+    hurried |= a->debug().shift_reason.find("hurry_back") != std::string::npos;
+    advance(e, o.control, 0.05);
+    overlap |= boxes_overlap(e.box(), car.box);
+    if (e.position.x() > 120.0) break;
+  }
+  EXPECT_TRUE(appeared);
+  EXPECT_TRUE(hurried);
+  EXPECT_FALSE(overlap);
+  EXPECT_GT(min_gap_in_lane, 2.0);
+  EXPECT_LT(std::abs(e.position.y()), 0.3) << "back in its lane";
+  EXPECT_GT(e.position.x(), ox + 5.0) << "past the oncoming car";
+}
+
 TEST(ExpertLaneShift, NoLaneToShiftIntoWaitsBehindWithoutTouching) {
   Road r = straight_road("none");
   auto a = make_expert(r);

@@ -1,0 +1,57 @@
+// The privileged expert on the b2d220 two-way overtaking routes (seed 0, real SUMO and Box2D): it
+// passes the site through the oncoming lane, where the B-oncoming stream stops for it, and gets
+// back into its lane before it meets the stream's cars nose to nose.
+#include <fmt/format.h>
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <unistd.h>
+
+#include "scenarios/b2d_routes.h"
+#include "worker/route_job.h"
+
+using namespace cvla;
+namespace fs = std::filesystem;
+
+namespace {
+
+std::string cache() {
+  static std::string dir = [] {
+    std::string d = (fs::temp_directory_path() / ("cvla-expert-twoways-" + std::to_string(getpid()))).string();
+    fs::create_directories(d);
+    return d;
+  }();
+  return dir;
+}
+
+RouteRecord run_expert(int idx) {
+  RouteJob job;
+  job.suite = "b2d220";
+  job.route = idx;
+  job.agent = "expert";
+  job.settings = {{"sim.camera", "off"}};
+  job.cache_dir = cache();
+  auto r = run_route_job(job);
+  EXPECT_TRUE(r.is_ok()) << idx << ": " << r.message();
+  return r.is_ok() ? *r : RouteRecord();
+}
+
+int collisions(const RouteRecord& r) {
+  int n = 0;
+  for (const auto& e : r.events)
+    n += e.kind == InfractionKind::CollisionVehicle || e.kind == InfractionKind::CollisionLayout ||
+         e.kind == InfractionKind::CollisionPedestrian;
+  return n;
+}
+
+}  // namespace
+
+// AccidentTwoWays: the stream's first car meets the ego out in its lane on three of the five
+// routes (before, the ego braked there and both stood nose to nose until the tick cap).
+TEST(ExpertTwoWays, AccidentTwoWaysRoutesCompleteWithoutACollision) {
+  for (int idx : b2d220_indices_of("AccidentTwoWays")) {
+    RouteRecord r = run_expert(idx);
+    EXPECT_EQ(r.end, RouteEnd::Completed) << idx << " " << r.status();
+    EXPECT_EQ(collisions(r), 0) << idx;
+  }
+}
