@@ -165,6 +165,9 @@ constexpr double kNudgeClearance = 0.45;    // m between the ego and the obstacl
 constexpr double kNudgeClearanceVru = 1.0;  // m when passing cyclists
 constexpr double kNudgeCentreMargin = 0.3;  // m: the ego centre stays this far inside our lane
 constexpr double kNudgeIntrusion = 0.35;    // m the ego body may lean over the lane's edge
+// A nudge that leans into the oncoming lane waits only for oncoming cars that come closer to its
+// band than this (cars keeping to their lane pass it, as they pass an open door).
+constexpr double kNudgeOncomingClearance = 0.5;  // m
 
 // Oncoming cars cutting into our lane (InvadingTurn): keep right inside the lane.
 constexpr double kCrossingSpeedMin = 1.0;    // m/s toward us

@@ -212,13 +212,17 @@ ShiftDecision LaneShiftPlanner::decide(const ShiftInput& in) {
   // After waiting a while, the oncoming stream (which brakes for us) only has to be able to stop
   // before the point where we are back in our lane.
   const bool coop = blocked_wait_ > kOvertakePatience;
-  auto oncoming_clear = [&](double offset, double width, double end, const std::vector<size_t>& site) {
+  // `band_hi`: only cars whose right side reaches left of it matter (a nudge that leans over the
+  // centre line passes cars that keep to their lane).
+  auto oncoming_clear = [&](double offset, double width, double end, const std::vector<size_t>& site,
+                            double band_hi = kInf) {
     const double T = travel_time(end - s_ego, ego.speed, v_ov, 0.8 * kPlanMaxAccel) + kOncomingTimeMargin;
     for (size_t i = 0; i < actors.size(); ++i) {
       if (!near[i] || actors[i].kind == ActorKind::Static) continue;
       if (std::find(site.begin(), site.end(), i) != site.end()) continue;
       const RouteBox& rb = boxes[i];
       if (std::abs(rb.f.lat_center - offset) > width / 2 + 0.5) continue;
+      if (rb.f.lat_min > band_hi) continue;          // clear of our band
       if (rb.f.s_max < s_ego - hl - 5.0) continue;  // behind us
       if (rb.along > -0.5) {                        // standing or going our way in that lane
         if (rb.f.s_min < end + 5.0) return false;
@@ -509,7 +513,9 @@ ShiftDecision LaneShiftPlanner::decide(const ShiftInput& in) {
     if (c.kind == 0) {
       if (front_gap > kSameDirCommitDistance) ok = false;
       else if (c.neighbour && !c.neighbour->opposite) ok = same_dir_clear(c.neighbour->offset, c.neighbour->width, hold_end, end, "");
-      else if (c.neighbour && c.neighbour->opposite) ok = oncoming_clear(c.neighbour->offset, c.neighbour->width, end, site.members);
+      else if (c.neighbour && c.neighbour->opposite)
+        ok = oncoming_clear(c.neighbour->offset, c.neighbour->width, end, site.members,
+                            c.offset + hw + kNudgeOncomingClearance);
     } else if (c.kind == 1) {
       ok = front_gap <= kSameDirCommitDistance && same_dir_clear(c.offset, c.width, hold_end, end, "");
     } else {

@@ -1,6 +1,7 @@
 // The privileged expert on synthetic snapshots (no simulator): a straight road along +x, the
 // ego lane at y = 0, optionally a same-direction lane or an oncoming lane at y = 3.5. Closed-loop
 // tests drive a toy point-mass car with the expert's control.
+#include <fmt/format.h>
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -586,6 +587,42 @@ TEST(ExpertLaneShift, HeadsBackEarlyWhenAnOncomingCarStopsForIt) {
   EXPECT_GT(min_gap_in_lane, 2.0);
   EXPECT_LT(std::abs(e.position.y()), 0.3) << "back in its lane";
   EXPECT_GT(e.position.x(), ox + 5.0) << "past the oncoming car";
+}
+
+// An open car door sticks half a metre into our lane; passing it leans a few centimetres over the
+// centre line. A stream of oncoming cars (one every 40 m) keeps to its lane: the expert nudges
+// past the door between them instead of waiting for the oncoming lane to clear (it never does).
+TEST(ExpertLaneShift, NudgesPastADoorWhileOncomingCarsKeepToTheirLane) {
+  Road r = straight_road("oncoming");
+  ActorState door = actor("door", ActorKind::Static, {60, -1.1}, 0.0, 0.0, 0.6, 0.6, ActorRole::Scenario);
+  door.future.clear();
+  auto a = make_expert(r);
+  EgoState e = ego_at(20, 6.0);
+  bool overlap = false, nudged = false;
+  double min_side_gap = 1e9;  // m between the ego's left side and an oncoming car's right side
+  for (int k = 0; k < 400; ++k) {
+    const double t = k * 0.05;
+    PrivilegedSnapshot s = snap(r, e, t);
+    s.actors = {door};
+    for (int j = 0; j < 8; ++j) {
+      const double x = 90.0 + 40.0 * j - 12.0 * t;
+      if (x < -20.0 || x > 190.0) continue;
+      ActorState oc = actor(fmt::format("onc_{}", j), ActorKind::Vehicle, {x, kLaneWidth}, kPi, 12.0, 2.3, 0.93);
+      s.actors.push_back(oc);
+      overlap |= boxes_overlap(e.box(), oc.box);
+      if (std::abs(x - e.position.x()) < 5.0)
+        min_side_gap = std::min(min_side_gap, (kLaneWidth - 0.93) - (e.position.y() + e.half_width));
+    }
+    AgentOutput o = step(*a, s);
+    nudged |= a->debug().shift_state == "nudge";
+    advance(e, o.control, 0.05);
+    overlap |= boxes_overlap(e.box(), door.box);
+    if (e.position.x() > 90.0) break;
+  }
+  EXPECT_TRUE(nudged);
+  EXPECT_FALSE(overlap);
+  EXPECT_GT(e.position.x(), 90.0) << "past the door";
+  EXPECT_GT(min_side_gap, 0.5);
 }
 
 TEST(ExpertLaneShift, NoLaneToShiftIntoWaitsBehindWithoutTouching) {

@@ -55,3 +55,14 @@ TEST(ExpertTwoWays, AccidentTwoWaysRoutesCompleteWithoutACollision) {
     EXPECT_EQ(collisions(r), 0) << idx;
   }
 }
+
+// VehicleOpensDoorTwoWays: the open door leaves room to pass with a lean of a few centimetres
+// over the centre line; the stream (one car every 30-98 m) keeps to its lane and never leaves the
+// whole oncoming lane free (before, 73 and 178 waited behind the door until the tick cap).
+TEST(ExpertTwoWays, VehicleOpensDoorTwoWaysRoutesCompleteWithoutACollision) {
+  for (int idx : b2d220_indices_of("VehicleOpensDoorTwoWays")) {
+    RouteRecord r = run_expert(idx);
+    EXPECT_EQ(r.end, RouteEnd::Completed) << idx << " " << r.status();
+    EXPECT_EQ(collisions(r), 0) << idx;
+  }
+}
