@@ -142,7 +142,11 @@ constexpr double kLaneMatchDistance = 1.0;   // m: a lane centre this close to t
 constexpr double kSameDirMaxHeading = 0.5;   // rad: same-direction lane
 constexpr double kOppositeMinHeading = 2.6;  // rad: opposite-direction lane
 constexpr double kSameDirCommitDistance = 45.0;  // m from the ego front to the site
-constexpr double kOncomingCommitDistance = 25.0; // m (PDM-Lite starts the overtake close by)
+// Through the oncoming lane: start from the waiting point (PDM-Lite starts the overtake within
+// 8 m); starting on the way there puts us in that lane a second or two earlier, before the
+// scenario lifts its wrong-lane check.
+constexpr double kOncomingCommitDistance = kOvertakeStopGap + 2.0;  // m, front to a standing site
+constexpr double kOncomingCommitDistanceMoving = 25.0;  // m, front to moving cyclists (passed on the move)
 constexpr double kOvertakeSpeed = 50.0 / 3.6;    // m/s, PDM-Lite overtaking speed
 constexpr double kOncomingSafetyGap = 15.0;      // m an oncoming car must still be away at the end
 constexpr double kOncomingTimeMargin = 1.5;      // s added to the overtake duration

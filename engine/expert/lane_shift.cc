@@ -444,6 +444,9 @@ ShiftDecision LaneShiftPlanner::decide(const ShiftInput& in) {
   d.state = "blocked";
 
   const double front_gap = site.s_min - (s_ego + hl);
+  // Through the oncoming lane we start from the waiting point behind a standing site; moving
+  // cyclists are passed on the move (there is no waiting point behind them).
+  const double oncoming_commit = v_site > kStaticSpeed ? kOncomingCommitDistanceMoving : kOncomingCommitDistance;
   const double ramp_done = site.s_min - kShiftClearFront - hl;  // ego centre fully shifted here
   const double hold_end = site.s_max + hl + kShiftClearBack;
 
@@ -519,10 +522,10 @@ ShiftDecision LaneShiftPlanner::decide(const ShiftInput& in) {
     } else if (c.kind == 1) {
       ok = front_gap <= kSameDirCommitDistance && same_dir_clear(c.offset, c.width, hold_end, end, "");
     } else {
-      ok = front_gap <= kOncomingCommitDistance && oncoming_clear(c.offset, c.width, end, site.members);
+      ok = front_gap <= oncoming_commit && oncoming_clear(c.offset, c.width, end, site.members);
     }
     if (!ok) {
-      if (front_gap > (c.kind == 2 ? kOncomingCommitDistance : kSameDirCommitDistance))
+      if (front_gap > (c.kind == 2 ? oncoming_commit : kSameDirCommitDistance))
         why(fmt::format("far{:.0f}", front_gap).c_str());
       else
         why("traffic");

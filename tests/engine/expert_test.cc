@@ -507,10 +507,10 @@ TEST(ExpertLaneShift, OncomingLaneOnlyWhenTheOvertakeSpanIsClear) {
   Road r = straight_road("oncoming");
   ActorState car = actor("parked", ActorKind::Vehicle, {45, 0}, 0.0, 0.0, 2.3, 0.93, ActorRole::Scenario);
   car.future.clear();
-  // Clear: it swings into the oncoming lane.
+  // Clear: it swings into the oncoming lane (standing at the waiting point).
   {
     auto a = make_expert(r);
-    PrivilegedSnapshot s = snap(r, ego_at(25, 0.0));
+    PrivilegedSnapshot s = snap(r, ego_at(28, 0.0));
     s.actors = {car};
     AgentOutput o = step(*a, s);
     EXPECT_EQ(a->debug().shift_state, "shift_oncoming");
@@ -623,6 +623,32 @@ TEST(ExpertLaneShift, NudgesPastADoorWhileOncomingCarsKeepToTheirLane) {
   EXPECT_FALSE(overlap);
   EXPECT_GT(e.position.x(), 90.0) << "past the door";
   EXPECT_GT(min_side_gap, 0.5);
+}
+
+// Coming up to a parked car on a two-way road with the oncoming lane free, the expert starts the
+// pass only from the waiting point close behind it (PDM-Lite starts within 8 m), not on its way
+// there (a scenario lifts its wrong-lane check a few seconds after we arrive).
+TEST(ExpertLaneShift, OncomingOvertakeStartsFromTheWaitingPoint) {
+  Road r = straight_road("oncoming");
+  ActorState car = actor("parked", ActorKind::Vehicle, {80, 0}, 0.0, 0.0, 2.3, 0.93, ActorRole::Scenario);
+  car.future.clear();
+  auto a = make_expert(r);
+  EgoState e = ego_at(0, 9.0);
+  double gap_at_start = -1.0;
+  bool overlap = false;
+  for (int k = 0; k < 600 && e.position.x() < 120.0; ++k) {
+    PrivilegedSnapshot s = snap(r, e, k * 0.05);
+    s.actors = {car};
+    AgentOutput o = step(*a, s);
+    if (gap_at_start < 0 && a->debug().shift_state == "shift_oncoming")
+      gap_at_start = (80 - 2.3) - (e.position.x() + e.half_length);
+    advance(e, o.control, 0.05);
+    overlap |= boxes_overlap(e.box(), car.box);
+  }
+  ASSERT_GT(gap_at_start, 0.0) << "it overtakes";
+  EXPECT_LE(gap_at_start, expert::kOncomingCommitDistance + 0.01);
+  EXPECT_FALSE(overlap);
+  EXPECT_GT(e.position.x(), 110.0);
 }
 
 TEST(ExpertLaneShift, NoLaneToShiftIntoWaitsBehindWithoutTouching) {

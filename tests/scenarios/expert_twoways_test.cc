@@ -66,3 +66,21 @@ TEST(ExpertTwoWays, VehicleOpensDoorTwoWaysRoutesCompleteWithoutACollision) {
     EXPECT_EQ(collisions(r), 0) << idx;
   }
 }
+
+// Every route of the four B-oncoming types succeeds (Completed, no infraction but min-speed): the
+// overtake starts from the waiting point, after the scenario has lifted its wrong-lane check
+// (before, 6 and 36 pulled out on their way there and were counted 1-2 m in the wrong lane).
+// HazardAtSideLaneTwoWays (moving cyclists, passed on the move) completes without a collision.
+TEST(ExpertTwoWays, StreamTypesSucceedAndCyclistsArePassedWithoutACollision) {
+  for (const char* type : {"AccidentTwoWays", "ParkedObstacleTwoWays", "ConstructionObstacleTwoWays",
+                           "VehicleOpensDoorTwoWays"})
+    for (int idx : b2d220_indices_of(type)) {
+      RouteRecord r = run_expert(idx);
+      EXPECT_TRUE(r.success()) << type << " " << idx << " " << r.status() << " " << r.score();
+    }
+  for (int idx : b2d220_indices_of("HazardAtSideLaneTwoWays")) {
+    RouteRecord r = run_expert(idx);
+    EXPECT_EQ(r.end, RouteEnd::Completed) << idx << " " << r.status();
+    EXPECT_EQ(collisions(r), 0) << idx;
+  }
+}
