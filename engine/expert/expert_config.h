@@ -142,15 +142,23 @@ constexpr double kLaneMatchDistance = 1.0;   // m: a lane centre this close to t
 constexpr double kSameDirMaxHeading = 0.5;   // rad: same-direction lane
 constexpr double kOppositeMinHeading = 2.6;  // rad: opposite-direction lane
 constexpr double kSameDirCommitDistance = 45.0;  // m from the ego front to the site
-constexpr double kOncomingCommitDistance = 25.0; // m (PDM-Lite starts the overtake close by)
+// Through the oncoming lane: start from the waiting point (PDM-Lite starts the overtake within
+// 8 m); starting on the way there puts us in that lane a second or two earlier, before the
+// scenario lifts its wrong-lane check.
+constexpr double kOncomingCommitDistance = kOvertakeStopGap + 2.0;  // m, front to a standing site
+constexpr double kOncomingCommitDistanceMoving = 25.0;  // m, front to moving cyclists (passed on the move)
 constexpr double kOvertakeSpeed = 50.0 / 3.6;    // m/s, PDM-Lite overtaking speed
 constexpr double kOncomingSafetyGap = 15.0;      // m an oncoming car must still be away at the end
 constexpr double kOncomingTimeMargin = 1.5;      // s added to the overtake duration
 constexpr double kOvertakePatience = 20.0;       // s waiting, then the oncoming stream is expected to brake
 constexpr double kCoopReaction = 0.7;            // s before a car that brakes for us does
-// In the oncoming lane on a committed pass, an oncoming car that sees us brakes (SUMO's
-// car-following); stopping early in its lane would leave us nose to nose for good.
+// In the oncoming lane on a committed pass, an oncoming car that sees us brakes (the B-oncoming
+// streams stop for us); stopping early in its lane would leave us nose to nose for good.
 constexpr double kOncomingCoopDecel = 3.0;       // m/s^2 (harder assumptions end in collisions)
+// Out in the oncoming lane with oncoming traffic ahead (it stops short of us): back into our lane
+// once the rear is this far past the site, on the tightest ramp, or we meet it nose to nose with
+// no room left to turn in (and neither of us can move).
+constexpr double kOncomingClearBack = 1.0;       // m
 constexpr double kSameDirRearTtc = 4.0;          // s: a car behind in the target lane
 constexpr double kSameDirRearGap = 8.0;          // m
 constexpr double kSameDirFrontGap = 8.0;         // m beyond the site
@@ -161,6 +169,9 @@ constexpr double kNudgeClearance = 0.45;    // m between the ego and the obstacl
 constexpr double kNudgeClearanceVru = 1.0;  // m when passing cyclists
 constexpr double kNudgeCentreMargin = 0.3;  // m: the ego centre stays this far inside our lane
 constexpr double kNudgeIntrusion = 0.35;    // m the ego body may lean over the lane's edge
+// A nudge that leans into the oncoming lane waits only for oncoming cars that come closer to its
+// band than this (cars keeping to their lane pass it, as they pass an open door).
+constexpr double kNudgeOncomingClearance = 0.5;  // m
 
 // Oncoming cars cutting into our lane (InvadingTurn): keep right inside the lane.
 constexpr double kCrossingSpeedMin = 1.0;    // m/s toward us

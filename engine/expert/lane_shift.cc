@@ -212,13 +212,17 @@ ShiftDecision LaneShiftPlanner::decide(const ShiftInput& in) {
   // After waiting a while, the oncoming stream (which brakes for us) only has to be able to stop
   // before the point where we are back in our lane.
   const bool coop = blocked_wait_ > kOvertakePatience;
-  auto oncoming_clear = [&](double offset, double width, double end, const std::vector<size_t>& site) {
+  // `band_hi`: only cars whose right side reaches left of it matter (a nudge that leans over the
+  // centre line passes cars that keep to their lane).
+  auto oncoming_clear = [&](double offset, double width, double end, const std::vector<size_t>& site,
+                            double band_hi = kInf) {
     const double T = travel_time(end - s_ego, ego.speed, v_ov, 0.8 * kPlanMaxAccel) + kOncomingTimeMargin;
     for (size_t i = 0; i < actors.size(); ++i) {
       if (!near[i] || actors[i].kind == ActorKind::Static) continue;
       if (std::find(site.begin(), site.end(), i) != site.end()) continue;
       const RouteBox& rb = boxes[i];
       if (std::abs(rb.f.lat_center - offset) > width / 2 + 0.5) continue;
+      if (rb.f.lat_min > band_hi) continue;          // clear of our band
       if (rb.f.s_max < s_ego - hl - 5.0) continue;  // behind us
       if (rb.along > -0.5) {                        // standing or going our way in that lane
         if (rb.f.s_min < end + 5.0) return false;
@@ -284,6 +288,36 @@ ShiftDecision LaneShiftPlanner::decide(const ShiftInput& in) {
         if (!in_band(f, 0.0, pass_half)) continue;
         double need = f.s_max + hl + kShiftClearBack;
         if (f.s_min < A.shift.hold_end + kClusterGap && need > A.shift.hold_end) A.shift.hold_end = need;
+      }
+      // Oncoming traffic ahead while we are out in its lane: it brakes for us, and stops short of
+      // us; we head back as soon as our rear is past the site, on the tightest ramp (slowing down
+      // for it), so that we are out of its lane before we reach it.
+      if (A.oncoming && !A.hurried && s_ego > A.shift.start + A.shift.ramp_in) {
+        const double t_end = (A.shift.end() - s_ego) / std::max(ego.speed, 1.0);
+        bool threat = false, moving_site = false;
+        double site_end = -kInf;
+        for (size_t i = 0; i < actors.size(); ++i) {
+          if (!near[i]) continue;
+          const RouteBox& rb = boxes[i];
+          if (is_passable_obstacle(actors[i], in.target_speed)) {
+            if (in_band(rb.f, 0.0, pass_half) && rb.f.s_max > A.site_start - 1.0 && rb.f.s_min < A.shift.hold_end) {
+              site_end = std::max(site_end, rb.f.s_max);
+              moving_site |= rb.along > kStaticSpeed;
+            }
+            continue;
+          }
+          if (actors[i].kind != ActorKind::Vehicle) continue;
+          if (std::abs(rb.f.lat_center - A.shift.offset) > A.lane_width / 2 + 0.5) continue;
+          if (rb.f.s_min < s_ego + hl || rb.along > 0.5) continue;  // behind our front, or going our way
+          if (rb.f.s_min < A.shift.end() + kOncomingSafetyGap + std::max(0.0, -rb.along) * t_end) threat = true;
+        }
+        const double back = std::max(s_ego, site_end + hl + kOncomingClearBack);
+        if (threat && !moving_site && site_end > -kInf && back < A.shift.hold_end) {
+          A.shift.hold_end = back;
+          A.shift.ramp_out = std::min(A.shift.ramp_out, min_ramp(A.shift.offset, ego.speed));
+          A.hurried = true;
+          d.reason += "hurry_back ";
+        }
       }
       // Abort an oncoming overtake that became unsafe only while we can still wait properly:
       // in our lane and at least the waiting gap behind the site.
@@ -410,6 +444,9 @@ ShiftDecision LaneShiftPlanner::decide(const ShiftInput& in) {
   d.state = "blocked";
 
   const double front_gap = site.s_min - (s_ego + hl);
+  // Through the oncoming lane we start from the waiting point behind a standing site; moving
+  // cyclists are passed on the move (there is no waiting point behind them).
+  const double oncoming_commit = v_site > kStaticSpeed ? kOncomingCommitDistanceMoving : kOncomingCommitDistance;
   const double ramp_done = site.s_min - kShiftClearFront - hl;  // ego centre fully shifted here
   const double hold_end = site.s_max + hl + kShiftClearBack;
 
@@ -479,14 +516,19 @@ ShiftDecision LaneShiftPlanner::decide(const ShiftInput& in) {
     if (c.kind == 0) {
       if (front_gap > kSameDirCommitDistance) ok = false;
       else if (c.neighbour && !c.neighbour->opposite) ok = same_dir_clear(c.neighbour->offset, c.neighbour->width, hold_end, end, "");
-      else if (c.neighbour && c.neighbour->opposite) ok = oncoming_clear(c.neighbour->offset, c.neighbour->width, end, site.members);
+      else if (c.neighbour && c.neighbour->opposite)
+        ok = oncoming_clear(c.neighbour->offset, c.neighbour->width, end, site.members,
+                            c.offset + hw + kNudgeOncomingClearance);
     } else if (c.kind == 1) {
       ok = front_gap <= kSameDirCommitDistance && same_dir_clear(c.offset, c.width, hold_end, end, "");
     } else {
-      ok = front_gap <= kOncomingCommitDistance && oncoming_clear(c.offset, c.width, end, site.members);
+      ok = front_gap <= oncoming_commit && oncoming_clear(c.offset, c.width, end, site.members);
     }
     if (!ok) {
-      why(front_gap > (c.kind == 2 ? kOncomingCommitDistance : kSameDirCommitDistance) ? "far" : "traffic");
+      if (front_gap > (c.kind == 2 ? oncoming_commit : kSameDirCommitDistance))
+        why(fmt::format("far{:.0f}", front_gap).c_str());
+      else
+        why("traffic");
       continue;
     }
     Active A;

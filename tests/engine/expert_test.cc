@@ -1,6 +1,7 @@
 // The privileged expert on synthetic snapshots (no simulator): a straight road along +x, the
 // ego lane at y = 0, optionally a same-direction lane or an oncoming lane at y = 3.5. Closed-loop
 // tests drive a toy point-mass car with the expert's control.
+#include <fmt/format.h>
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -506,10 +507,10 @@ TEST(ExpertLaneShift, OncomingLaneOnlyWhenTheOvertakeSpanIsClear) {
   Road r = straight_road("oncoming");
   ActorState car = actor("parked", ActorKind::Vehicle, {45, 0}, 0.0, 0.0, 2.3, 0.93, ActorRole::Scenario);
   car.future.clear();
-  // Clear: it swings into the oncoming lane.
+  // Clear: it swings into the oncoming lane (standing at the waiting point).
   {
     auto a = make_expert(r);
-    PrivilegedSnapshot s = snap(r, ego_at(25, 0.0));
+    PrivilegedSnapshot s = snap(r, ego_at(28, 0.0));
     s.actors = {car};
     AgentOutput o = step(*a, s);
     EXPECT_EQ(a->debug().shift_state, "shift_oncoming");
@@ -544,6 +545,110 @@ TEST(ExpertLaneShift, OncomingLaneOnlyWhenTheOvertakeSpanIsClear) {
     EXPECT_FALSE(overlap);
     EXPECT_GT(e.position.x(), 60.0);
   }
+}
+
+// Out in the oncoming lane beside a parked car, an oncoming car appears and stops for us (as the
+// B-oncoming streams do: it brakes hard once we are in its lane within 10 m + 1.6 s x speed). The
+// expert heads back as soon as it is past the parked car, on a short ramp, instead of meeting it
+// nose to nose in its lane with no room left to turn in; nobody touches.
+TEST(ExpertLaneShift, HeadsBackEarlyWhenAnOncomingCarStopsForIt) {
+  Road r = straight_road("oncoming");
+  ActorState car = actor("parked", ActorKind::Vehicle, {45, 0}, 0.0, 0.0, 2.3, 0.93, ActorRole::Scenario);
+  car.future.clear();
+  auto a = make_expert(r);
+  EgoState e = ego_at(25, 0.0);
+  bool appeared = false, hurried = false, overlap = false;
+  double ox = 0.0, ov = 12.0, min_gap_in_lane = 1e9;
+  for (int k = 0; k < 600; ++k) {
+    const double t = k * 0.05;
+    PrivilegedSnapshot s = snap(r, e, t);
+    s.actors = {car};
+    if (!appeared && e.position.y() > 3.0) appeared = true, ox = e.position.x() + 45.0;
+    if (appeared) {
+      // It brakes for an ego in its lane ahead within its detection range, else drives on.
+      const double gap = (ox - 2.3) - (e.position.x() + e.half_length);
+      const bool ego_in_lane = e.position.y() + e.half_width > kLaneWidth - 0.93;
+      ov = (ego_in_lane && gap < 10.0 + 1.6 * ov) ? std::max(0.0, ov - 8.0 * 0.05) : std::min(12.0, ov + 2.6 * 0.05);
+      ox -= ov * 0.05;
+      ActorState oc = actor("onc", ActorKind::Vehicle, {ox, kLaneWidth}, kPi, ov, 2.3, 0.93);
+      s.actors.push_back(oc);
+      overlap |= boxes_overlap(e.box(), oc.box);
+      if (ego_in_lane && gap > -5.0) min_gap_in_lane = std::min(min_gap_in_lane, gap);
+    }
+    AgentOutput o = step(*a, s);
+    hurried |= a->debug().shift_reason.find("hurry_back") != std::string::npos;
+    advance(e, o.control, 0.05);
+    overlap |= boxes_overlap(e.box(), car.box);
+    if (e.position.x() > 120.0) break;
+  }
+  EXPECT_TRUE(appeared);
+  EXPECT_TRUE(hurried);
+  EXPECT_FALSE(overlap);
+  EXPECT_GT(min_gap_in_lane, 2.0);
+  EXPECT_LT(std::abs(e.position.y()), 0.3) << "back in its lane";
+  EXPECT_GT(e.position.x(), ox + 5.0) << "past the oncoming car";
+}
+
+// An open car door sticks half a metre into our lane; passing it leans a few centimetres over the
+// centre line. A stream of oncoming cars (one every 40 m) keeps to its lane: the expert nudges
+// past the door between them instead of waiting for the oncoming lane to clear (it never does).
+TEST(ExpertLaneShift, NudgesPastADoorWhileOncomingCarsKeepToTheirLane) {
+  Road r = straight_road("oncoming");
+  ActorState door = actor("door", ActorKind::Static, {60, -1.1}, 0.0, 0.0, 0.6, 0.6, ActorRole::Scenario);
+  door.future.clear();
+  auto a = make_expert(r);
+  EgoState e = ego_at(20, 6.0);
+  bool overlap = false, nudged = false;
+  double min_side_gap = 1e9;  // m between the ego's left side and an oncoming car's right side
+  for (int k = 0; k < 400; ++k) {
+    const double t = k * 0.05;
+    PrivilegedSnapshot s = snap(r, e, t);
+    s.actors = {door};
+    for (int j = 0; j < 8; ++j) {
+      const double x = 90.0 + 40.0 * j - 12.0 * t;
+      if (x < -20.0 || x > 190.0) continue;
+      ActorState oc = actor(fmt::format("onc_{}", j), ActorKind::Vehicle, {x, kLaneWidth}, kPi, 12.0, 2.3, 0.93);
+      s.actors.push_back(oc);
+      overlap |= boxes_overlap(e.box(), oc.box);
+      if (std::abs(x - e.position.x()) < 5.0)
+        min_side_gap = std::min(min_side_gap, (kLaneWidth - 0.93) - (e.position.y() + e.half_width));
+    }
+    AgentOutput o = step(*a, s);
+    nudged |= a->debug().shift_state == "nudge";
+    advance(e, o.control, 0.05);
+    overlap |= boxes_overlap(e.box(), door.box);
+    if (e.position.x() > 90.0) break;
+  }
+  EXPECT_TRUE(nudged);
+  EXPECT_FALSE(overlap);
+  EXPECT_GT(e.position.x(), 90.0) << "past the door";
+  EXPECT_GT(min_side_gap, 0.5);
+}
+
+// Coming up to a parked car on a two-way road with the oncoming lane free, the expert starts the
+// pass only from the waiting point close behind it (PDM-Lite starts within 8 m), not on its way
+// there (a scenario lifts its wrong-lane check a few seconds after we arrive).
+TEST(ExpertLaneShift, OncomingOvertakeStartsFromTheWaitingPoint) {
+  Road r = straight_road("oncoming");
+  ActorState car = actor("parked", ActorKind::Vehicle, {80, 0}, 0.0, 0.0, 2.3, 0.93, ActorRole::Scenario);
+  car.future.clear();
+  auto a = make_expert(r);
+  EgoState e = ego_at(0, 9.0);
+  double gap_at_start = -1.0;
+  bool overlap = false;
+  for (int k = 0; k < 600 && e.position.x() < 120.0; ++k) {
+    PrivilegedSnapshot s = snap(r, e, k * 0.05);
+    s.actors = {car};
+    AgentOutput o = step(*a, s);
+    if (gap_at_start < 0 && a->debug().shift_state == "shift_oncoming")
+      gap_at_start = (80 - 2.3) - (e.position.x() + e.half_length);
+    advance(e, o.control, 0.05);
+    overlap |= boxes_overlap(e.box(), car.box);
+  }
+  ASSERT_GT(gap_at_start, 0.0) << "it overtakes";
+  EXPECT_LE(gap_at_start, expert::kOncomingCommitDistance + 0.01);
+  EXPECT_FALSE(overlap);
+  EXPECT_GT(e.position.x(), 110.0);
 }
 
 TEST(ExpertLaneShift, NoLaneToShiftIntoWaitsBehindWithoutTouching) {
