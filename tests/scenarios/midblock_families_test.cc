@@ -428,16 +428,23 @@ TEST(MidblockFamilies, ControlLossPerturbsTheControls) {
     ASSERT_TRUE(w.load(def->setup, 0, cache()).is_ok());
     RouteCriteria crit(w.route(), w.lanes());
     auto hooks = def->make_hooks();
-    if (with_hooks) ASSERT_TRUE(hooks->on_start(w, crit).is_ok());
+    if (with_hooks) {
+      ASSERT_TRUE(hooks->on_start(w, crit).is_ok());
+    }
     double yaw0 = w.ego().yaw, dev = 0;
     for (int t = 0; t < 400; ++t) {
       ASSERT_TRUE(w.step({0.0, w.ego().speed < 8 ? 0.5 : 0.0, 0.0}).is_ok());
-      if (with_hooks) ASSERT_TRUE(hooks->on_tick(w, crit).is_ok());
+      if (with_hooks) {
+        ASSERT_TRUE(hooks->on_tick(w, crit).is_ok());
+      }
       crit.tick(w.criteria_tick());
       dev = std::max(dev, std::abs(wrap_angle(w.ego().yaw - yaw0)));
     }
-    if (with_hooks) EXPECT_GT(dev, 0.01);
-    else EXPECT_LT(dev, 1e-6);
+    if (with_hooks) {
+      EXPECT_GT(dev, 0.01);
+    } else {
+      EXPECT_LT(dev, 1e-6);
+    }
   }
 }
 
