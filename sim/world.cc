@@ -69,6 +69,13 @@ World::~World() { close(); }
 void World::close() {
   if (loaded_) {
     try {
+      // libsumo keeps the vehicles under moveToXY in a process-wide list that only its next step
+      // consumes; close() leaves it, and the next route's first step then touched the freed ego
+      // (a worker crashed on a route after one that ended right after a mirror). Consume it.
+      libsumo::Simulation::step();
+    } catch (...) {
+    }
+    try {
       libsumo::Simulation::close();
     } catch (...) {
     }

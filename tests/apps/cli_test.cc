@@ -7,6 +7,7 @@
 #include <filesystem>
 #include <fstream>
 #include "tests/cli_run.h"
+#include <fmt/format.h>
 #include <nlohmann/json.hpp>
 #include <string>
 
@@ -129,3 +130,32 @@ TEST(Cli, EveryShippedCampaignPlans) {
 }
 }  // namespace
 }  // namespace cvla
+
+// One worker process drives route 52 and then route 53 (Stage-1): route 52 ends right after the
+// ego was mirrored into SUMO (moveToXY), and libsumo kept that pending remote control across
+// close() and load(); route 53's first step then touched the freed vehicle and the worker died
+// (SIGSEGV / "pure virtual method called"), so its record depended on what the worker had run
+// before. Now the second route's record equals a fresh process's.
+TEST(Cli, ARouteAfterAnotherInOneWorkerEqualsAFreshRun) {
+  fs::path dir = fs::temp_directory_path() / ("cvla-seq-" + std::to_string(getpid()));
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  {
+    std::ofstream(dir / "seq.toml") << "name = \"seq\"\nsuite = \"b2d220\"\nroutes = [52, 53]\nseeds = [0]\n"
+                                       "agent = \"stage1\"\nretries = 1\n";
+  }
+  CliRun c = run_cli("campaign run " + (dir / "seq.toml").string() + " --db " + (dir / "seq.db").string() +
+                     " --workers 1 --progress lines --sync normal");
+  ASSERT_EQ(c.code, 0) << c.out << c.err;
+  EXPECT_NE(c.out.find("0 worker deaths"), std::string::npos) << c.out;
+  CliRun fresh = run_cli("route run --suite b2d220 --route 53 --agent stage1 --seed 0 --json");
+  ASSERT_EQ(fresh.code, 0) << fresh.err;
+  auto j = nlohmann::json::parse(fresh.out);
+  const std::string want = fmt::format("route  53: {}", j["status"].get<std::string>());
+  const size_t at = c.out.find(want);
+  ASSERT_NE(at, std::string::npos) << want << "\n" << c.out;
+  const std::string line = c.out.substr(at, c.out.find('\n', at) - at);
+  EXPECT_NE(line.find(fmt::format("DS {:6.2f}", j["scores"]["score_composed"].get<double>())), std::string::npos)
+      << line;
+  fs::remove_all(dir);
+}
