@@ -12,20 +12,14 @@
 #include "scenarios/background.h"
 #include "scenarios/templates.h"
 #include "sim/world.h"
+#include "tests/scenarios/net_cache.h"
 
 using namespace cvla;
 namespace fs = std::filesystem;
 
 namespace {
 
-std::string cache() {
-  static std::string dir = [] {
-    std::string d = (fs::temp_directory_path() / ("cvla-bg-cache-" + std::to_string(getpid()))).string();
-    fs::create_directories(d);
-    return d;
-  }();
-  return dir;
-}
+std::string cache() { return cvla::testing::scenario_net_cache(); }
 
 struct Seen {
   std::string id;

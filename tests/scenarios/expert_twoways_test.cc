@@ -9,20 +9,14 @@
 
 #include "scenarios/b2d_routes.h"
 #include "worker/route_job.h"
+#include "tests/scenarios/net_cache.h"
 
 using namespace cvla;
 namespace fs = std::filesystem;
 
 namespace {
 
-std::string cache() {
-  static std::string dir = [] {
-    std::string d = (fs::temp_directory_path() / ("cvla-expert-twoways-" + std::to_string(getpid()))).string();
-    fs::create_directories(d);
-    return d;
-  }();
-  return dir;
-}
+std::string cache() { return cvla::testing::scenario_net_cache(); }
 
 RouteRecord run_expert(int idx) {
   RouteJob job;

@@ -19,6 +19,7 @@
 #include "scenarios/suite_file.h"
 #include "sim/world.h"
 #include "worker/route_job.h"
+#include "tests/scenarios/net_cache.h"
 
 using namespace cvla;
 namespace fs = std::filesystem;
@@ -31,14 +32,7 @@ const std::vector<std::string> kMyTypes = {
     "InvadingTurn", "YieldToEmergencyVehicle", "HardBreakRoute", "ControlLoss", "ParkingCutIn", "StaticCutIn",
     "DynamicObjectCrossing", "ParkingCrossingPedestrian", "ParkingExit", "SequentialLaneChange"};
 
-std::string cache() {
-  static std::string dir = [] {
-    std::string d = (fs::temp_directory_path() / ("cvla-scen-cache-" + std::to_string(getpid()))).string();
-    fs::create_directories(d);
-    return d;
-  }();
-  return dir;
-}
+std::string cache() { return cvla::testing::scenario_net_cache(); }
 
 // One route driven in the runner's order (world step, cruise, hooks, criteria), with a look at
 // the world and the criteria every tick.
