@@ -19,8 +19,9 @@ enum class ActorRole { Background, Scenario, Parked, Prop, Emergency };
 const char* to_string(ActorKind k);
 const char* to_string(ActorRole r);
 
-// Number and spacing of ground-truth future boxes (the speed waypoints' instants).
-constexpr int kFutureSteps = 10;
+// Number and spacing of the privileged future boxes: the speed waypoints' instants (the first
+// ten: 0.25 s ... 2.5 s), continued to 6 s, the expert's junction-check horizon.
+constexpr int kFutureSteps = 24;
 constexpr double kFutureDt = 0.25;
 
 struct ActorState {
@@ -33,7 +34,8 @@ struct ActorState {
   OrientedBox box;
   Vec2 velocity = Vec2::Zero();
   double speed = 0.0;
-  // Boxes at t + 0.25 s ... t + 2.5 s when the simulator knows them (scripted or replanned actors).
+  // Boxes at t + 0.25 s ... t + kFutureSteps * 0.25 s in the privileged snapshot (exact for
+  // scripted actors, along their route's lanes for SUMO vehicles); empty elsewhere.
   std::vector<OrientedBox> future;
 };
 

@@ -142,6 +142,7 @@ Status World::write_traffic_file(const WorldSetup& s, const std::string& path) {
 
 Status World::build_lane_map() {
   lanes_ = LaneMap();
+  lane_links_.clear();
   for (const auto& id : libsumo::Lane::getIDList()) {
     Lane l;
     l.id = id;
@@ -161,6 +162,10 @@ Status World::build_lane_map() {
     if (pts.size() < 2) continue;  // degenerate internal lanes carry no geometry
     l.shape = Polyline(std::move(pts));
     lanes_.add(std::move(l));
+    // Read once here, before any vehicle moves: SUMO's link queries assert on some approach
+    // states in mid-run.
+    auto& out = lane_links_[id];
+    for (const auto& link : libsumo::Lane::getLinks(id)) out.push_back({link.approachedLane, link.approachedInternal});
   }
   lanes_.build();
   if (lanes_.lanes().empty()) return Status::error("network has no lanes");
@@ -631,6 +636,67 @@ CriteriaTick World::criteria_tick() const {
   return t;
 }
 
+Polyline World::vehicle_course(const std::string& id, double half_length, double* s0) const {
+  // The lanes ahead on the vehicle's route: the rest of its lane, then for each next lane the
+  // junction's internal lane(s) leading to it. Enough for the forecast horizon, no more.
+  constexpr double kMaxForecastSpeed = 20.0;  // m/s: the course covers this speed's reach
+  const double horizon = kFutureSteps * kFutureDt * kMaxForecastSpeed;
+  try {
+    std::string lane = libsumo::Vehicle::getLaneID(id);
+    int li = lanes_.find(lane);
+    if (li < 0) return Polyline();
+    std::vector<std::string> ahead;  // normal lanes after the current one, in order
+    if (!lanes_.lane(li).in_junction) {
+      for (const auto& bl : libsumo::Vehicle::getBestLanes(id))
+        if (bl.laneID == lane) {
+          for (const auto& c : bl.continuationLanes)
+            if (!c.empty() && c != lane) ahead.push_back(c);
+          break;
+        }
+    }
+    std::vector<Vec2> pts = lanes_.lane(li).shape.points();
+    const double pos = libsumo::Vehicle::getLanePosition(id) - half_length;
+    double length = lanes_.lane(li).shape.length() - pos;
+    auto append = [&](int l) {
+      const auto& q = lanes_.lane(l).shape.points();
+      for (const auto& p : q)
+        if ((p - pts.back()).norm() > 1e-3) pts.push_back(p);
+      length += lanes_.lane(l).shape.length();
+    };
+    std::string from = lane;
+    size_t next = 0;
+    for (int guard = 0; guard < 16 && length < horizon; ++guard) {
+      // One step along the links: an internal lane has one way on; a normal lane takes the
+      // link toward the next lane of the route.
+      std::string to;
+      auto links = lane_links_.find(from);
+      if (links == lane_links_.end()) break;
+      const bool internal_from = !from.empty() && from[0] == ':';
+      for (const auto& [approached, via] : links->second) {
+        if (internal_from) {  // (a turn split by an internal junction goes on through the next internal lane)
+          to = (!via.empty() && via[0] == ':') ? via : approached;
+          break;
+        }
+        if (next < ahead.size() && approached == ahead[next]) {
+          to = via.empty() ? approached : via;
+          break;
+        }
+      }
+      if (to.empty()) break;
+      const int lt = lanes_.find(to);
+      if (lt < 0) break;
+      if (!lanes_.lane(lt).in_junction) ++next;
+      append(lt);
+      from = to;
+    }
+    Polyline course(std::move(pts));
+    *s0 = pos;
+    return course;
+  } catch (const std::exception&) {
+    return Polyline();
+  }
+}
+
 PrivilegedSnapshot World::snapshot(bool with_futures) const {
   PrivilegedSnapshot s;
   s.time = time_;
@@ -644,8 +710,11 @@ PrivilegedSnapshot World::snapshot(bool with_futures) const {
   if (!with_futures) return s;
   std::unordered_map<std::string, const Script*> scripts;
   for (const auto& sc : scripts_) scripts[sc.spec.id] = &sc;
+  Polyline course;
+  double course_s0 = 0.0;
   for (auto& a : s.actors) {
     a.future.clear();
+    course = Polyline();
     auto sc = scripts.find(a.id);
     for (int k = 1; k <= kFutureSteps; ++k) {
       double dt = k * kFutureDt;
@@ -656,26 +725,21 @@ PrivilegedSnapshot World::snapshot(bool with_futures) const {
         b.center = x.path.at(sf);
         b.yaw = x.path.heading_at(sf);
       } else if (a.kind != ActorKind::Static) {
-        // SUMO actors: along their current lane at the current speed, straight beyond its end.
+        // SUMO actors: along the lanes of their route (through the junction's internal lanes) at
+        // the current speed, straight beyond the last one known.
         b.center = a.box.center + a.velocity * dt;
         if (a.kind != ActorKind::Pedestrian) {
-          try {
-            std::string lane = libsumo::Vehicle::getLaneID(a.id);
-            int li = lanes_.find(lane);
-            if (li >= 0) {
-              const Polyline& sh = lanes_.lane(li).shape;
-              double s0 = libsumo::Vehicle::getLanePosition(a.id) - a.box.half_length;
-              double sf = s0 + a.speed * dt;
-              if (sf <= sh.length()) {
-                b.center = sh.at(sf);
-                b.yaw = sh.heading_at(sf);
-              } else {
-                double yaw_end = sh.heading_at(sh.length());
-                b.center = sh.points().back() + heading_vec(yaw_end) * (sf - sh.length());
-                b.yaw = yaw_end;
-              }
+          if (k == 1) course = vehicle_course(a.id, a.box.half_length, &course_s0);
+          if (course.size() >= 2) {
+            const double sf = course_s0 + a.speed * dt;
+            if (sf <= course.length()) {
+              b.center = course.at(sf);
+              b.yaw = course.heading_at(sf);
+            } else {
+              const double yaw_end = course.heading_at(course.length());
+              b.center = course.points().back() + heading_vec(yaw_end) * (sf - course.length());
+              b.yaw = yaw_end;
             }
-          } catch (const std::exception&) {
           }
         }
       }

@@ -62,6 +62,9 @@ class World {
   void set_control_noise(double steer, double throttle) { noise_steer_ = steer, noise_throttle_ = throttle; }
 
  private:
+  // The course ahead of SUMO vehicle `id` along its route's lanes (with the junctions' internal
+  // lanes); *s0 = where its rear is on it. Empty when SUMO does not know the vehicle's lane.
+  Polyline vehicle_course(const std::string& id, double half_length, double* s0) const;
   struct Body;  // a Box2D body mirroring one actor
   Status build_lane_map();
   Status build_route(const WorldSetup& s);
@@ -78,6 +81,8 @@ class World {
   double time_ = 0.0;
   int tick_ = 0;
   LaneMap lanes_;
+  // Each lane's links as (approached lane, internal lane via which), read at load.
+  std::unordered_map<std::string, std::vector<std::pair<std::string, std::string>>> lane_links_;
   DenseRoute route_;
   std::vector<std::string> route_lanes_;  // lane ids the dense route runs on, in order
   std::unique_ptr<b2World> b2_;

@@ -536,7 +536,7 @@ CriticInput input_from_snapshot(const PrivilegedSnapshot& snap, const Plan& roug
     c.now.yaw = wrap_angle(a.box.yaw - ego.yaw);
     for (int k = 0; k < kSpeedPoints; ++k) {
       OrientedBox b = a.box;
-      if (static_cast<int>(a.future.size()) == kSpeedPoints) {
+      if (static_cast<int>(a.future.size()) >= kSpeedPoints) {
         b = a.future[k];
       } else if (a.kind != ActorKind::Static) {
         b.center = a.box.center + a.velocity * (kSpeedDt * (k + 1));

@@ -103,6 +103,7 @@ Status ExpertAgent::setup(const AgentContext& ctx) {
   junction_ahead_ = false;
   creep_entry_ = -1.0;
   creep_front_ = 0.0;
+  creep_crossing_ = false;
   shifter_.reset();
   controller_.reset();
   return Status::ok();
@@ -421,6 +422,7 @@ Result<AgentOutput> ExpertAgent::step(const SensorFrame& frame, const Privileged
       if (creep_entry_ >= 0.0 && std::abs(route_s_of(s_entry) - creep_entry_) > 1.0) creep_entry_ = -1.0;
       {
         std::vector<OrientedBox> sweep;
+        std::vector<size_t> sweep_actor;  // the first box of each actor's course in `sweep`
         for (size_t k : cand) {
           const ActorState& a = actors[k];
           const FrenetBox f = path.frenet(a.box);
@@ -428,42 +430,67 @@ Result<AgentOutput> ExpertAgent::step(const SensorFrame& frame, const Privileged
           const bool in_corr = f.lat_min < hw + kCorridorMarginVehicle && f.lat_max > -(hw + kCorridorMarginVehicle);
           if (in_corr && hd < kSameDirMaxHeading) continue;
           const bool cv = leaves_its_lane(a);
+          sweep_actor.push_back(sweep.size());
           for (double t = 0.0; t <= kJunctionHorizon + kJunctionTimeBuffer + 1e-9; t += kCreepSweepDt) {
             sweep.push_back(actor_box_at(a, t));
             if (cv) sweep.push_back(actor_box_cv(a, t));
           }
         }
         double zone_front = kInf;
+        bool zone_crossing = false;
         for (double se = std::max(s_ego, s_stop_front - hl); !sweep.empty() && se - hl <= s_exit + kJunctionExitCheck;
              se += kCreepStep) {
           const Pose2 pe = path.pose_at(se);
           const OrientedBox eb{pe.p, pe.yaw, hl + kCreepMarginLong, hw + kJunctionMarginLat};
           const double reach = eb.half_length + eb.half_width;
-          if (std::any_of(sweep.begin(), sweep.end(), [&](const OrientedBox& b) {
-                return (b.center - eb.center).norm() < reach + b.half_length + b.half_width && boxes_overlap(eb, b);
-              })) {
+          auto hit = std::find_if(sweep.begin(), sweep.end(), [&](const OrientedBox& b) {
+            return (b.center - eb.center).norm() < reach + b.half_length + b.half_width && boxes_overlap(eb, b);
+          });
+          if (hit != sweep.end()) {
             zone_front = se + hl;
+            // A crossing: the actor meets our course at a wide angle and never runs along it in
+            // our corridor afterwards (a stream entering our exit road is a merge).
+            const size_t h = static_cast<size_t>(hit - sweep.begin());
+            const size_t first = *std::prev(std::upper_bound(sweep_actor.begin(), sweep_actor.end(), h));
+            const auto next = std::upper_bound(sweep_actor.begin(), sweep_actor.end(), h);
+            const size_t last = next == sweep_actor.end() ? sweep.size() : *next;
+            zone_crossing = std::abs(wrap_angle(hit->yaw - pe.yaw)) > kCrossingMinHeading;
+            for (size_t b = first; zone_crossing && b < last; ++b) {
+              const FrenetBox f = path.frenet(sweep[b]);
+              const bool in_corr = f.lat_min < hw && f.lat_max > -hw;
+              if (in_corr && std::abs(wrap_angle(sweep[b].yaw - path.line().heading_at(f.s_center))) < kSameDirMaxHeading)
+                zone_crossing = false;
+            }
             break;
           }
         }
         // Latched at the nearest zone seen for this junction.
         if (zone_front < kInf) {
           const double zr = route_s_of(zone_front);
+          if (creep_entry_ < 0.0 || zr < creep_front_) creep_crossing_ = zone_crossing;
           if (creep_entry_ < 0.0) creep_entry_ = route_s_of(s_entry), creep_front_ = zr;
           else creep_front_ = std::min(creep_front_, zr);
         }
       }
       // Margins: a space margin around the ego and a time tolerance on the others' forecasts;
       // after waiting kJunctionPatience seconds at the entry, tighter ones (a smaller gap is
-      // accepted, as drivers do).
+      // accepted, as drivers do), and after kJunctionPatienceLong, before a stream that crosses
+      // our course, nearly the committed ones: we are in its lane only briefly, and dense streams
+      // have no wider gaps. (Not before a merge: there the stream follows us for a long while.)
       // Once a gap is taken, the following checks only look for a real collision (no margins),
       // so the decision does not flip-flop while the car gets going.
       const bool committed = gap_taken_ >= 0.0 && S.time - gap_taken_ < kJunctionCommitTime;
       const bool impatient = junction_wait_ > kJunctionPatience;
-      const double jhl = hl + (committed ? kJunctionMarginLongCommitted
-                                         : impatient ? kJunctionMarginLongTight : kJunctionMarginLong);
+      const bool very_impatient = junction_wait_ > kJunctionPatienceLong && creep_crossing_;
+      const double jhl = hl + (committed        ? kJunctionMarginLongCommitted
+                               : very_impatient ? kJunctionMarginLongTightest
+                               : impatient      ? kJunctionMarginLongTight
+                                                : kJunctionMarginLong);
       const double jhw = hw + (committed ? 0.0 : kJunctionMarginLat);
-      const double tb = committed ? 0.0 : impatient ? kJunctionTimeBufferTight : kJunctionTimeBuffer;
+      const double tb = committed        ? 0.0
+                        : very_impatient ? kJunctionTimeBufferTightest
+                        : impatient      ? kJunctionTimeBufferTight
+                                         : kJunctionTimeBuffer;
       std::vector<char> cand_cv(actors.size(), 0), coop(actors.size(), 0);
       for (size_t k : cand) cand_cv[k] = leaves_its_lane(actors[k]);
       // After a long wait, background traffic (which brakes for us, unlike scripted streams) is
@@ -512,8 +539,12 @@ Result<AgentOutput> ExpertAgent::step(const SensorFrame& frame, const Privileged
       // Where we wait: the usual stop before the entry, or just before the first conflict zone.
       double s_wait = s_stop_front;
       // (Only worth it well past the usual stop.)
-      if (creep_entry_ >= 0.0 && path.path_s_of_route_s(creep_front_) - kCreepGap > s_stop_front + kCreepMin) {
-        s_wait = path.path_s_of_route_s(creep_front_) - kCreepGap;
+      // Before a crossing stream we keep a run-up, so that we cross its lane at speed (a standing
+      // start spends too long in it for the short gaps of a dense stream); before a merge we pull
+      // up close, as the stream's course is ours afterwards.
+      const double creep_gap = creep_crossing_ ? kCreepRunUp : kCreepGap;
+      if (creep_entry_ >= 0.0 && path.path_s_of_route_s(creep_front_) - creep_gap > s_stop_front + kCreepMin) {
+        s_wait = path.path_s_of_route_s(creep_front_) - creep_gap;
         dbg.creep_ahead = std::max(0.0, s_wait - (s_ego + hl));
       }
       if (!conflict.empty()) {
@@ -545,7 +576,12 @@ Result<AgentOutput> ExpertAgent::step(const SensorFrame& frame, const Privileged
   if (settings_.forecast) {
     // Safety margins grow with speed: manoeuvring slowly past a parked car needs less room.
     const double fm_scale = std::clamp(v / kForecastMarginFullSpeed, kForecastMarginMinScale, 1.0);
-    const double fm_long = kForecastMarginLong * fm_scale, fm_lat = kForecastMarginLat * fm_scale;
+    double fm_long = kForecastMarginLong * fm_scale, fm_lat = kForecastMarginLat * fm_scale;
+    // Just after taking a gap across a crossing stream the forecast keeps to the junction check's
+    // committed margins: a wider look would brake us to a halt in the stream's lane, the worst
+    // place to be. (Merging, the wider look stays: it is a second opinion on a long exposure.)
+    if (gap_taken_ >= 0.0 && S.time - gap_taken_ < kJunctionCommitTime && creep_crossing_)
+      fm_long = std::min(fm_long, kJunctionMarginLongCommitted), fm_lat = 0.0;
     std::vector<char> ignored(actors.size(), 0);
     // Committed to a pass through the oncoming lane: the oncoming cars brake for us (stopping
     // there would leave us nose to nose with them); a car that could not stop still counts.

@@ -115,6 +115,7 @@ class ExpertAgent : public Agent {
   // front; never moves forward once seen, so we never wait in a lane that carried traffic).
   double creep_entry_ = -1.0;                // route s of that junction's entry, or -1
   double creep_front_ = 0.0;                 // route s of the front at the wait point
+  bool creep_crossing_ = false;              // the zone's actor crosses our course (not a merge)
   ExpertDebug debug_;
 };
 

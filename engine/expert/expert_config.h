@@ -93,6 +93,9 @@ constexpr double kJunctionMarginLong = 1.5;      // m added to the ego half leng
 constexpr double kJunctionPatience = 15.0;       // s waiting, then the tighter margins below
 constexpr double kJunctionTimeBufferTight = 0.2; // s
 constexpr double kJunctionMarginLongTight = 0.7; // m
+constexpr double kJunctionPatienceLong = 30.0;   // s waiting, then the tightest margins below
+constexpr double kJunctionTimeBufferTightest = 0.1;  // s
+constexpr double kJunctionMarginLongTightest = 0.3;  // m (as when committed)
 // Brisk: taking a gap in a stream or clearing a junction with the car's own acceleration.
 constexpr double kBriskAccel = 3.2;              // m/s^2 (our car: 3.5 at full throttle)
 constexpr double kBriskLateralAccel = 4.5;       // m/s^2, times grip
@@ -117,6 +120,8 @@ constexpr double kCreepSweepDt = 0.2;        // s between the actor boxes of its
 constexpr double kCreepStep = 0.25;          // m between the ego boxes searched along the path
 constexpr double kCreepMarginLong = 0.7;     // m added to the ego half length (the tight margin)
 constexpr double kCreepGap = 0.5;            // m kept between the (inflated) front and the zone
+constexpr double kCreepRunUp = 5.0;          // m kept before a zone where the stream crosses our course
+constexpr double kCrossingMinHeading = 1.5708;  // rad between our heading and the actor's: a crossing, not a merge
 constexpr double kCreepMin = 1.0;            // m: a zone closer than this past the usual stop is not worth it
 constexpr double kCreepPassed = 0.5;         // m: the check ends once the front is this far past the point
 

@@ -4,40 +4,15 @@
 #include <fmt/format.h>
 #include <gtest/gtest.h>
 
-#include <filesystem>
-#include <unistd.h>
-
 #include "scenarios/b2d_routes.h"
-#include "worker/route_job.h"
-#include "tests/scenarios/net_cache.h"
+#include "tests/scenarios/expert_routes.h"
 
 using namespace cvla;
-namespace fs = std::filesystem;
+
+using cvla::testing::collisions;
 
 namespace {
-
-std::string cache() { return cvla::testing::scenario_net_cache(); }
-
-RouteRecord run_expert(int idx) {
-  RouteJob job;
-  job.suite = "b2d220";
-  job.route = idx;
-  job.agent = "expert";
-  job.settings = {{"sim.camera", "off"}};
-  job.cache_dir = cache();
-  auto r = run_route_job(job);
-  EXPECT_TRUE(r.is_ok()) << idx << ": " << r.message();
-  return r.is_ok() ? *r : RouteRecord();
-}
-
-int collisions(const RouteRecord& r) {
-  int n = 0;
-  for (const auto& e : r.events)
-    n += e.kind == InfractionKind::CollisionVehicle || e.kind == InfractionKind::CollisionLayout ||
-         e.kind == InfractionKind::CollisionPedestrian;
-  return n;
-}
-
+RouteRecord run_expert(int idx) { return cvla::testing::run_expert_route(idx); }
 }  // namespace
 
 // AccidentTwoWays: the stream's first car meets the ego out in its lane on three of the five
