@@ -24,6 +24,7 @@ void add_eval_commands(CLI::App& app) {
   struct Opts {
     std::string data, model, split = "val", decode = "constrained", gate = "off";
     int64_t max_samples = 0;
+    double risk_margin = 0.0;
     double val_fraction = -1;
     int64_t seed = -1;
     bool json = false;
@@ -38,13 +39,16 @@ void add_eval_commands(CLI::App& app) {
       ->check(CLI::Range(int64_t{0}, int64_t{1} << 40));
   ol->add_option("--decode", o->decode, "Critique decoding: constrained (default) or free");
   ol->add_option("--gate", o->gate, "off (default) or risk: keep A0 when the critique flags no risk");
+  ol->add_option("--risk-margin", o->risk_margin, "A risk is flagged only when True's logit exceeds False's by this (default 0)")
+      ->check(CLI::Range(0.0, 100.0));
   ol->add_option("--val-fraction", o->val_fraction, "Override the checkpoint's split fraction")->check(CLI::Range(0.0, 0.95));
   ol->add_option("--seed", o->seed, "Override the checkpoint's split seed")->check(CLI::Range(int64_t{0}, INT64_MAX));
   ol->add_flag("--json", o->json, "Print the report as JSON");
   ol->callback([o] {
     if (o->split != "val" && o->split != "train" && o->split != "all")
       return fail(kExitBadInput, "--split: expected val, train or all, got '" + o->split + "'");
-    auto settings = model::EngineSettings::from_map({{"decode", o->decode}, {"gate", o->gate}});
+    auto settings = model::EngineSettings::from_map(
+        {{"decode", o->decode}, {"gate", o->gate}, {"risk_margin", fmt::format("{}", o->risk_margin)}});
     if (!settings) return fail(kExitBadInput, "--decode/--gate: " + settings.message());
     std::error_code ec;
     if (!std::filesystem::is_regular_file(o->model, ec)) return fail(kExitBadInput, "--model " + o->model + ": no such file");

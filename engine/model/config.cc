@@ -242,6 +242,10 @@ Result<EngineSettings> EngineSettings::from_map(const std::map<std::string, std:
         if (v == "off") s.gate_on_risk = false;
         else if (v == "risk") s.gate_on_risk = true;
         else return bad(k, v, "off or risk");
+      } else if (k == "risk_margin") {
+        s.risk_margin = std::stod(v, &used);
+        if (used != v.size() || !(s.risk_margin >= 0) || !std::isfinite(s.risk_margin))
+          return bad(k, v, "a logit margin >= 0");
       } else if (k == "max_text") {
         s.max_text_tokens = std::stoi(v, &used);
         if (used != v.size() || s.max_text_tokens < 1) return bad(k, v, "a positive integer");

@@ -83,9 +83,13 @@ struct EngineSettings {
   // Refine only what the critic criticises: when the generated critique flags none of the six
   // risks, A1 = A0 (the refinement queries are not run). Off by default (the paper always refines).
   bool gate_on_risk = false;
+  // Calibration of the six risk decisions: "True" is chosen only when its logit exceeds "False"'s
+  // by this margin (0: plain greedy). A margin makes the critic flag a risk only when it is sure.
+  double risk_margin = 0.0;
 
   // From agent/campaign settings: mode=stage1|critic|implicit, steps=K (0: Stage-1 only), noise=SIGMA,
-  // noise_seed=N, decode=constrained|free, kv_cache=true|false, max_text=N, gate=off|risk. Unknown keys are
+  // noise_seed=N, decode=constrained|free, kv_cache=true|false, max_text=N, gate=off|risk,
+  // risk_margin=M. Unknown keys are
   // left alone (the agent has its own); bad values -> one-line error.
   static Result<EngineSettings> from_map(const std::map<std::string, std::string>& kv);
 };

@@ -560,13 +560,16 @@ PlanBatch Engine::Impl::critic_step(const Tensor& ctx, const PlanBatch& a0, cons
     const int64_t total = all.size(1);
     return m.backbone(w, all, nullptr, causal_mask(total)).narrow(1, total - n, n);
   };
+  static const int true_id = Tokenizer::get().id("True");
   auto decide = [&](const std::vector<int>* allowed) {
     Tensor h = run(false);
     Tensor logits = m.lm_logits(h.narrow(1, h.size(1) - 1, 1)).reshape({vocab}).contiguous();
     const float* lp = logits.data_ptr<float>();
     int best = -1;
+    float best_logit = 0.0f;
     auto consider = [&](int t) {
-      if (best < 0 || lp[t] > lp[best]) best = t;
+      const float l = (t == true_id && s.risk_margin > 0) ? lp[t] - static_cast<float>(s.risk_margin) : lp[t];
+      if (best < 0 || l > best_logit) best = t, best_logit = l;
     };
     if (allowed) {
       for (int t : *allowed) consider(t);

@@ -206,6 +206,36 @@ TEST(Model, RiskGateKeepsA0OnlyWhenNoRiskIsFlagged) {
   }
 }
 
+// The risk margin: with True's logit ahead of False's by d, a margin below d still flags the
+// risks, a margin above d flags none (and the rest of the critique is still well formed).
+TEST(Model, RiskMarginFlagsARiskOnlyWhenTrueLeadsByMoreThanIt) {
+  auto e = Engine::create(small_config(), 5);
+  ASSERT_TRUE(e);
+  const int t_true = Tokenizer::get().id("True"), t_false = Tokenizer::get().id("False");
+  {
+    torch::NoGradGuard ng;
+    auto& cr = e->impl().model->critic_;
+    cr->lm_w.zero_();  // logits = the bias alone: True leads False by exactly 3
+    cr->lm_b[t_true] = 3.0;
+    cr->lm_b[t_false] = 0.0;
+  }
+  SensorFrame f = make_frame(3);
+  for (double margin : {0.0, 2.9, 3.1}) {
+    EngineSettings s;
+    s.risk_margin = margin;
+    auto o = e->infer(f, s);
+    ASSERT_TRUE(o);
+    EXPECT_EQ(o->critique().find("=True") != std::string::npos, margin < 3.0) << margin << ": " << o->critique();
+    EXPECT_EQ(o->critique().find("=False") != std::string::npos, margin > 3.0) << margin << ": " << o->critique();
+    EXPECT_TRUE(o->well_formed[0]) << margin;
+  }
+  EXPECT_FALSE(EngineSettings::from_map({{"risk_margin", "-1"}}));
+  EXPECT_FALSE(EngineSettings::from_map({{"risk_margin", "x"}}));
+  auto ok = EngineSettings::from_map({{"risk_margin", "0.5"}});
+  ASSERT_TRUE(ok);
+  EXPECT_DOUBLE_EQ(ok->risk_margin, 0.5);
+}
+
 TEST(Model, CachedDecodingEqualsUncachedAndTeacherForcing) {
   auto e = Engine::create(small_config(), 2);
   ASSERT_TRUE(e);
