@@ -5,10 +5,14 @@
 # appended to <db>.times.tsv. Interrupt it at any time: running it again runs only the jobs that
 # have no result yet, campaign by campaign. Extra `campaign run` flags go after the script name.
 #   bash scripts/study.sh [--workers N]      (STUDY_DB=path, STUDY_CAMPAIGNS="a b" to choose)
+# CRITICVLA_BIN=path runs a frozen copy of the binary instead of building build/criticvla: a study
+# that spans sessions then resumes with the very build it started with, whatever the tree becomes.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/install_deps.sh
-bash scripts/build.sh
+bin=${CRITICVLA_BIN:-build/criticvla}
+if [[ -z "${CRITICVLA_BIN:-}" ]]; then bash scripts/build.sh; fi
+[[ -x "$bin" ]] || { echo "study: CRITICVLA_BIN=$bin is not an executable" >&2; exit 2; }
 export SUMO_HOME=${SUMO_HOME:-/usr/share/sumo}
 export OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1
 db=${STUDY_DB:-out/study.db}
@@ -18,8 +22,8 @@ campaigns=${STUDY_CAMPAIGNS:-"b2d220_main b2d220_critic_ablation core44_steps co
 mkdir -p "$(dirname "$db")"
 for c in $campaigns; do
   start=$(date +%s)
-  build/criticvla campaign run "campaigns/$c.toml" --db "$db" --resume --progress lines "$@"
+  "$bin" campaign run "campaigns/$c.toml" --db "$db" --resume --progress lines "$@"
   printf '%s\t%s\t%s\n' "$c" "$(($(date +%s) - start))" "$(date -u +%FT%TZ)" >> "$db.times.tsv"
 done
-build/criticvla report --db "$db" --out "${db%.db}_report"
+"$bin" report --db "$db" --out "${db%.db}_report"
 echo "report: ${db%.db}_report/index.html"
