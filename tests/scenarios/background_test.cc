@@ -12,6 +12,7 @@
 #include "scenarios/background.h"
 #include "scenarios/templates.h"
 #include "sim/world.h"
+#include "tests/scenarios/state_frame.h"
 #include "tests/scenarios/net_cache.h"
 
 using namespace cvla;
@@ -46,11 +47,7 @@ void run(const WorldSetup& s, BackgroundConfig cfg, int ticks,
   Control c;
   for (int t = 0; t < ticks && crit.end() == RouteEnd::Running; ++t) {
     ASSERT_TRUE(w.step(c).is_ok());
-    SensorFrame f;
-    f.time = w.time();
-    f.speed = w.ego().speed;
-    f.gnss = w.ego().position;
-    f.compass = w.ego().yaw;
+    const SensorFrame f = cvla::testing::state_frame(w);
     c = agent.step(f, nullptr)->control;
     ASSERT_TRUE(bg.on_tick(w, crit).is_ok());
     crit.tick(w.criteria_tick());

@@ -11,6 +11,7 @@
 #include "scenarios/suite.h"
 #include "sim/criteria.h"
 #include "sim/world.h"
+#include "tests/scenarios/state_frame.h"
 #include "tests/scenarios/expert_routes.h"
 
 using namespace cvla;
@@ -36,11 +37,7 @@ TEST(PrivilegedFutures, SumoVehiclesAreForecastAlongTheirRouteThroughTheJunction
   int turning_seen = 0, checked = 0;
   for (int tick = 0; tick < 1200 && turning_seen == 0; ++tick) {
     ASSERT_TRUE(w.step(control).is_ok());
-    SensorFrame f;
-    f.time = w.time();
-    f.speed = w.ego().speed;
-    f.gnss = w.ego().position;
-    f.compass = w.ego().yaw;
+    const SensorFrame f = cvla::testing::state_frame(w);
     auto out = agent.step(f, nullptr);
     ASSERT_TRUE(out.is_ok());
     control = out->control;

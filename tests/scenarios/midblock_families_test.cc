@@ -19,6 +19,7 @@
 #include "scenarios/suite_file.h"
 #include "sim/world.h"
 #include "worker/route_job.h"
+#include "tests/scenarios/state_frame.h"
 #include "tests/scenarios/net_cache.h"
 
 using namespace cvla;
@@ -73,11 +74,7 @@ Drive drive(int index, const Watch& watch, int max_ticks = 4000, uint64_t seed =
     Status s = w.step(control);
     EXPECT_TRUE(s.is_ok()) << index << ": " << s.message();
     if (!s) break;
-    SensorFrame f;
-    f.time = w.time();
-    f.speed = w.ego().speed;
-    f.gnss = w.ego().position;
-    f.compass = w.ego().yaw;
+    const SensorFrame f = cvla::testing::state_frame(w);
     auto out = agent.step(f, nullptr);
     control = out->control;
     if (hooks) {
