@@ -44,8 +44,32 @@ struct Car {
   double pos = 0, speed = 0, d = 0;  // d: track metres ahead of the ego (negative behind)
   Vec2 xy = Vec2::Zero();
   double yaw = 0;
+  double half_length = 2.3, half_width = 0.9;
   bool on_road = false;  // on a lane of the ego's current road
 };
+
+// Like CARLA's traffic manager, a background car brakes for the ego standing in its course: SUMO
+// does not see the externally moved ego as a foe inside junctions, so without this a car with
+// the right of way drives into an ego that is (legally or not) in its path. Returns the speed
+// that stops it kYieldGap short of the ego, or -1 when its course ahead is clear.
+constexpr double kYieldDecel = 4.0;      // m/s^2 it plans to brake at
+constexpr double kYieldGap = 1.0;        // m kept to the ego
+constexpr double kYieldEgoMargin = 0.3;  // m around the ego's box
+double yield_speed(const World& w, const Car& c) {
+  const EgoState& ego = w.ego();
+  const double look = c.speed * c.speed / (2.0 * kYieldDecel) + 2.0 * c.speed + 8.0;
+  if ((ego.position - c.xy).norm() > look + c.half_length + ego.half_length + 5.0) return -1;
+  double s0 = 0;
+  const Polyline course = w.vehicle_course(c.id, c.half_length, &s0);
+  if (course.size() < 2) return -1;
+  const OrientedBox eb{ego.position, ego.yaw, ego.half_length + kYieldEgoMargin, ego.half_width + kYieldEgoMargin};
+  for (double ds = 0.5; ds <= look && s0 + ds <= course.length(); ds += 0.5) {
+    const double s = s0 + ds;
+    const OrientedBox cb{course.at(s), course.heading_at(s), c.half_length, c.half_width};
+    if (boxes_overlap(cb, eb)) return std::sqrt(2.0 * kYieldDecel * std::max(0.0, ds - kYieldGap));
+  }
+  return -1;
+}
 
 struct Junction {
   std::string id;
@@ -490,6 +514,8 @@ Status BackgroundTraffic::on_tick(World& w, RouteCriteria& crit) {
     }
     c.xy = it->second->box.center;
     c.yaw = it->second->box.yaw;
+    c.half_length = it->second->box.half_length;
+    c.half_width = it->second->box.half_width;
     c.speed = it->second->speed;
     c.d = m.track_s(c.xy) - ego_s_;
     c.on_road = !c.lane.empty() && c.lane[0] != ':' && m.roads[road].edges.count(edge_of(c.lane));
@@ -695,6 +721,8 @@ Status BackgroundTraffic::on_tick(World& w, RouteCriteria& crit) {
     if (m.stop_behind && c.on_road && c.d <= 0 && c.kind != CarKind::Oncoming) target = 0;
     if (m.held.count(c.id)) target = 0;
     if (m.freeze && entry_lanes.count(c.lane)) target = 0;
+    // (Only once it needs to slow: a higher yield speed would lift it above its own choice.)
+    if (const double vy = yield_speed(w, c); vy >= 0 && vy < c.speed + 1.0 && (target < 0 || vy < target)) target = vy;
     if (std::abs(target - c.set_speed) > 0.05) {
       try {
         libsumo::Vehicle::setSpeed(c.id, target);

@@ -58,13 +58,14 @@ class World {
   CriteriaTick criteria_tick() const;
   double ego_speed_limit() const;
   const TickTimings& timings() const { return timings_; }
+  // The course ahead of SUMO vehicle `id` along its route's lanes (with the junctions' internal
+  // lanes), about 120 m; *s0 = where its centre is on it (`half_length` behind its front).
+  // Empty when SUMO does not know the vehicle's lane.
+  Polyline vehicle_course(const std::string& id, double half_length, double* s0) const;
   // Control perturbation hooks for scenarios (e.g. ControlLoss): added to the next controls.
   void set_control_noise(double steer, double throttle) { noise_steer_ = steer, noise_throttle_ = throttle; }
 
  private:
-  // The course ahead of SUMO vehicle `id` along its route's lanes (with the junctions' internal
-  // lanes); *s0 = where its rear is on it. Empty when SUMO does not know the vehicle's lane.
-  Polyline vehicle_course(const std::string& id, double half_length, double* s0) const;
   struct Body;  // a Box2D body mirroring one actor
   Status build_lane_map();
   Status build_route(const WorldSetup& s);

@@ -257,7 +257,7 @@ Result<AgentOutput> ExpertAgent::step(const SensorFrame& frame, const Privileged
     // Pedestrians whose forecast enters our corridor: stop before where they will be (they are
     // slow and change their minds). Crossing cyclists are timed by the forecast instead.
     if (a.kind == ActorKind::Pedestrian && a.speed > 0.05) {
-      for (int k = 1; k <= kFutureSteps; ++k) {
+      for (int k = 1; k <= kPedestrianForecastSteps; ++k) {
         const FrenetBox fk = path.frenet(actor_box_at(a, k * kFutureDt));
         if (fk.lat_min < w && fk.lat_max > -w && fk.s_min > s_ego && fk.s_min < s_ego + kActorRange) {
           add(kind_of(a), a.id, fk.s_min, 0.0, true, kLeaderS0, kLeaderT);

@@ -51,6 +51,7 @@ constexpr double kCorridorMarginVehicle = 0.35;  // m added to the ego half widt
 constexpr double kCorridorMarginVru = 0.7;       // m for pedestrians and bicycles
 constexpr double kCorridorMarginStanding = 0.15; // m for cars standing across our path
 constexpr double kActorRange = 90.0;             // m: farther actors are ignored
+constexpr int kPedestrianForecastSteps = 10;     // 2.5 s of a walker's forecast is checked against our corridor
 constexpr double kLeaderMaxHeadingDiff = 1.0;    // rad: moving along the path (else speed 0)
 constexpr double kCrossingMovingSpeed = 1.0;     // m/s: crossing vehicles faster than this are not IDM leaders
 

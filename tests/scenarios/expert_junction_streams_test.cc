@@ -80,3 +80,14 @@ TEST(ExpertJunctionStreams, StreamsEnteringOurExitRoadAreJoinedWithoutACollision
     EXPECT_EQ(collisions(r), 0) << idx;
   }
 }
+
+// Background cars brake for the ego standing in their course, as CARLA's traffic manager does
+// (SUMO does not see the externally moved ego as a foe inside a junction): on route 29 (a left
+// turn from a stop sign) and 136 (InterurbanActorFlow) the expert was hit by background cars
+// with the right of way that drove on into it; now neither route has a collision.
+TEST(BackgroundYield, BackgroundCarsDoNotDriveIntoTheEgoInTheirCourse) {
+  for (int idx : {29, 136}) {
+    RouteRecord r = cvla::testing::run_expert_route(idx);
+    EXPECT_EQ(collisions(r), 0) << idx << " " << r.status();
+  }
+}
