@@ -19,6 +19,7 @@
 #include "scenarios/suite_file.h"
 #include "sim/world.h"
 #include "worker/route_job.h"
+#include "tests/scenarios/expert_routes.h"
 #include "tests/scenarios/state_frame.h"
 #include "tests/scenarios/net_cache.h"
 
@@ -525,15 +526,8 @@ TEST(MidblockFamilies, SequentialLaneChangeTrafficKeepsItsLanes) {
   // (Before, the route lane's only link at a node was the diagonal one: the background car in
   // the ego lane waited there for a gap in the next lane for good, and the expert behind it.)
   for (int i : b2d220_indices_of("SequentialLaneChange")) {
-    RouteJob job;
-    job.suite = "b2d220";
-    job.route = i;
-    job.agent = "expert";
-    job.settings = {{"sim.camera", "off"}};
-    job.cache_dir = cache();
-    auto r = run_route_job(job);
-    ASSERT_TRUE(r.is_ok()) << r.message();
-    EXPECT_TRUE(r->success()) << i << " " << r->status() << " " << r->score();
+    RouteRecord r = cvla::testing::run_expert_route(i);
+    EXPECT_TRUE(r.success()) << i << " " << r.status() << " " << r.score();
   }
 }
 
