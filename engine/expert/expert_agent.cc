@@ -564,7 +564,7 @@ Result<AgentOutput> ExpertAgent::step(const SensorFrame& frame, const Privileged
 
   // Time spent waiting at a junction entry (standing, held by the check).
   // Time spent standing before this junction's entry; it ends once we are in the junction.
-  if (!junction_ahead_) junction_wait_ = 0.0, gap_taken_ = -1.0, creep_entry_ = -1.0;
+  if (!junction_ahead_) junction_wait_ = 0.0, gap_taken_ = -1.0, creep_entry_ = -1.0, creep_crossing_ = false;
   else if (v < kJunctionMovingSpeed) junction_wait_ += dt;
 
   dbg.junction_wait = junction_wait_;
