@@ -52,9 +52,18 @@ function(cvla_module name dir)
 endfunction()
 
 cvla_module(cvla_core core Eigen3::Eigen fmt::fmt nlohmann_json::nlohmann_json)
-# Only this one generated file changes with the commit, so a new commit rebuilds one TU.
+# Only this one generated file changes with the commit, so a new commit rebuilds one TU. It is
+# written at configure time and refreshed at every build (records name the code that made them;
+# a configure-time string went stale as soon as the tree moved on without a cmake re-run).
 configure_file(core/version.cc.in ${CMAKE_BINARY_DIR}/generated/version.cc @ONLY)
 target_sources(cvla_core PRIVATE ${CMAKE_BINARY_DIR}/generated/version.cc)
+add_custom_target(cvla_git_version
+  COMMAND ${CMAKE_COMMAND} -DSRC=${CMAKE_SOURCE_DIR} -DIN=${CMAKE_SOURCE_DIR}/core/version.cc.in
+          -DOUT=${CMAKE_BINARY_DIR}/generated/version.cc -DPROJECT_VERSION=${PROJECT_VERSION}
+          -P ${CMAKE_SOURCE_DIR}/cmake/git_version.cmake
+  BYPRODUCTS ${CMAKE_BINARY_DIR}/generated/version.cc
+  VERBATIM)
+add_dependencies(cvla_core cvla_git_version)
 cvla_module(cvla_sim sim cvla_core SUMO::libsumocpp box2d::box2d opencv_core opencv_imgproc
   opencv_imgcodecs)
 cvla_module(cvla_scenarios scenarios cvla_sim cvla_core tomlplusplus::tomlplusplus)

@@ -3,5 +3,5 @@
 
 namespace cvla {
 const char* version();      // project version, e.g. "0.1.0"
-const char* git_version();  // `git describe` of the source tree at configure time
+const char* git_version();  // `git describe --dirty` of the source tree at build time
 }  // namespace cvla
