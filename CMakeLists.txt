@@ -24,13 +24,6 @@ find_package(tomlplusplus REQUIRED)
 find_package(Torch REQUIRED)  # libtorch 1.13 (Debian libtorch-dev), CPU
 find_package(HDF5 REQUIRED COMPONENTS C)  # CriticDrive files (libhdf5-dev, serial)
 
-# Version string baked into records and reports.
-execute_process(COMMAND git describe --always --dirty --abbrev=12
-  WORKING_DIRECTORY ${CMAKE_SOURCE_DIR} OUTPUT_VARIABLE CVLA_GIT_VERSION
-  OUTPUT_STRIP_TRAILING_WHITESPACE ERROR_QUIET)
-if(NOT CVLA_GIT_VERSION)
-  set(CVLA_GIT_VERSION "unknown")
-endif()
 
 # One static library per module; each module's sources are the .cc files of its folder
 # (recursively), less the subfolders named after EXCLUDE (those are modules of their own).
@@ -55,13 +48,16 @@ cvla_module(cvla_core core Eigen3::Eigen fmt::fmt nlohmann_json::nlohmann_json)
 # Only this one generated file changes with the commit, so a new commit rebuilds one TU. It is
 # written at configure time and refreshed at every build (records name the code that made them;
 # a configure-time string went stale as soon as the tree moved on without a cmake re-run).
-configure_file(core/version.cc.in ${CMAKE_BINARY_DIR}/generated/version.cc @ONLY)
-target_sources(cvla_core PRIVATE ${CMAKE_BINARY_DIR}/generated/version.cc)
+set(CVLA_VERSION_SRC ${CMAKE_SOURCE_DIR})
+set(CVLA_VERSION_IN ${CMAKE_SOURCE_DIR}/core/version.cc.in)
+set(CVLA_VERSION_OUT ${CMAKE_BINARY_DIR}/generated/version.cc)
+include(cmake/git_version.cmake)
+target_sources(cvla_core PRIVATE ${CVLA_VERSION_OUT})
 add_custom_target(cvla_git_version
-  COMMAND ${CMAKE_COMMAND} -DSRC=${CMAKE_SOURCE_DIR} -DIN=${CMAKE_SOURCE_DIR}/core/version.cc.in
-          -DOUT=${CMAKE_BINARY_DIR}/generated/version.cc -DPROJECT_VERSION=${PROJECT_VERSION}
+  COMMAND ${CMAKE_COMMAND} -DCVLA_VERSION_SRC=${CVLA_VERSION_SRC} -DCVLA_VERSION_IN=${CVLA_VERSION_IN}
+          -DCVLA_VERSION_OUT=${CVLA_VERSION_OUT} -DPROJECT_VERSION=${PROJECT_VERSION}
           -P ${CMAKE_SOURCE_DIR}/cmake/git_version.cmake
-  BYPRODUCTS ${CMAKE_BINARY_DIR}/generated/version.cc
+  BYPRODUCTS ${CVLA_VERSION_OUT}
   VERBATIM)
 add_dependencies(cvla_core cvla_git_version)
 cvla_module(cvla_sim sim cvla_core SUMO::libsumocpp box2d::box2d opencv_core opencv_imgproc
