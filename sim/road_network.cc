@@ -19,6 +19,10 @@ namespace fs = std::filesystem;
 namespace {
 
 // Options that shape the compiled network; part of the cache key.
+// --internal-junctions.vehicle-width: where a car turning across others waits inside a junction
+// is computed for a car of this width on the crossing lane. At SUMO's 1.8 m a left turner waited
+// with its nose 0.85 m from the centre of a crossing turn, in the way of our 1.86 m ego on it
+// (which waits for the nose while SUMO holds the car for the ego); 2.6 m leaves room to pass.
 std::vector<std::string> netconvert_options(const NetworkSpec& s) {
   std::vector<std::string> o = {
       "--offset.disable-normalization", "true", "--no-turnarounds", "true",
@@ -27,7 +31,8 @@ std::vector<std::string> netconvert_options(const NetworkSpec& s) {
       "--tls.yellow.time",              fmt::format("{:.0f}", s.tls_yellow),
       "--walkingareas",                 s.crossings ? "true" : "false",
       "--crossings.guess",              s.crossings ? "true" : "false",
-      "--sidewalks.guess",              "false",  "--no-warnings", "true"};
+      "--sidewalks.guess",              "false",  "--no-warnings", "true",
+      "--internal-junctions.vehicle-width", "2.6"};
   return o;
 }
 

@@ -91,3 +91,14 @@ TEST(BackgroundYield, BackgroundCarsDoNotDriveIntoTheEgoInTheirCourse) {
     EXPECT_EQ(collisions(r), 0) << idx << " " << r.status();
   }
 }
+
+// A left turner waiting inside the junction leaves room for a crossing turn: on route 29 (our
+// left turn from a stop sign) a background car turning left from the major road waited, at
+// SUMO's default waiting point, with its nose in our way out while SUMO held it for us; the
+// expert stood for the rest of the route (blocked, 32.8). With the waiting points computed for a
+// wider car (netconvert's internal-junctions.vehicle-width) the route completes.
+TEST(ExpertJunctionStreams, LeftTurnersWaitingInsideTheJunctionLeaveRoomForACrossingTurn) {
+  RouteRecord r = cvla::testing::run_expert_route(29);
+  EXPECT_EQ(r.end, RouteEnd::Completed) << r.status() << " " << r.score();
+  EXPECT_EQ(collisions(r), 0);
+}
