@@ -26,11 +26,32 @@ namespace {
 struct BuildOpts {
   std::vector<std::string> frames;
   std::string out, stage1, mix;
+  std::vector<std::string> stage1_folds;
   int epas = 10;
   double val = 0.1;
   uint64_t seed = 0;
   bool quiet = false, json = false;
 };
+
+// A Stage-1 checkpoint's rough plan on a stored frame (the MGS sample), or a one-line error.
+Result<dataset::Stage1Fn> stage1_plan_fn(const std::string& path) {
+  auto e = model::Engine::load(path);
+  if (!e) return e.status();
+  auto engine = std::make_shared<model::Engine>(std::move(e).value());
+  return dataset::Stage1Fn([engine](const dataset::FrameRecord& f) -> Result<Plan> {
+    SensorFrame sf;
+    sf.time = f.time;
+    sf.step = f.step;
+    sf.front = f.image;
+    sf.speed = f.speed;
+    sf.target_points = f.target_points;
+    model::EngineSettings s;
+    s.mode = model::CriticMode::None;
+    auto out = engine->infer(sf, s);
+    if (!out) return out.status();
+    return out->rough;
+  });
+}
 
 struct ShowOpts {
   std::string file, out;
@@ -220,6 +241,10 @@ void add_dataset_commands(CLI::App& app) {
   build->add_option("--frames", bo->frames, "Frame shards (*.h5) or folders of them (sim.collect.dir)")->required();
   build->add_option("--out", bo->out, "The dataset file to write (atomically)")->required();
   build->add_option("--stage1", bo->stage1, "Stage-1 checkpoint: its plan on each frame is the MGS sample");
+  build->add_option("--stage1-folds", bo->stage1_folds,
+                    "Cross-fitted MGS: checkpoints K = 0..N-1 (comma-separated), model K trained with "
+                    "`train stage1 --fold K/N`; a training route of fold K gets model K's plan, validation routes --stage1's")
+      ->delimiter(',');
   build->add_option("--mix", bo->mix, "base | full (need --stage1) | gt+epas (default without --stage1); default full with --stage1");
   build->add_option("--epas-per-frame", bo->epas, "EPAS perturbations made per frame (default 10)");
   build->add_option("--val-fraction", bo->val, "Share of the routes held out for validation (default 0.1)");
@@ -236,25 +261,17 @@ void add_dataset_commands(CLI::App& app) {
     std::string mix = bo->mix.empty() ? (bo->stage1.empty() ? "gt+epas" : "full") : bo->mix;
     if (!dataset::parse_mix(mix, &opt.mix))
       return fail(kExitBadInput, fmt::format("dataset build: --mix '{}': expected base, full or gt+epas", mix));
-    std::shared_ptr<model::Engine> engine;
     if (!bo->stage1.empty()) {
-      auto e = model::Engine::load(bo->stage1);
-      if (!e) return fail(kExitBadInput, "dataset build: --stage1: " + e.message());
-      engine = std::make_shared<model::Engine>(std::move(e).value());
+      auto fn = stage1_plan_fn(bo->stage1);
+      if (!fn) return fail(kExitBadInput, "dataset build: --stage1 " + bo->stage1 + ": " + fn.message());
+      opt.stage1 = std::move(fn).value();
       opt.stage1_name = bo->stage1;
-      opt.stage1 = [engine](const dataset::FrameRecord& f) -> Result<Plan> {
-        SensorFrame sf;
-        sf.time = f.time;
-        sf.step = f.step;
-        sf.front = f.image;
-        sf.speed = f.speed;
-        sf.target_points = f.target_points;
-        model::EngineSettings s;
-        s.mode = model::CriticMode::None;
-        auto out = engine->infer(sf, s);
-        if (!out) return out.status();
-        return out->rough;
-      };
+    }
+    for (const auto& path : bo->stage1_folds) {
+      auto fn = stage1_plan_fn(path);
+      if (!fn) return fail(kExitBadInput, "dataset build: --stage1-folds " + path + ": " + fn.message());
+      opt.stage1_folds.push_back(std::move(fn).value());
+      opt.stage1_fold_names.push_back(path);
     }
     if (!bo->quiet) {
       opt.progress = [n = 0](const std::string& line) mutable {

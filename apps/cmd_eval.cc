@@ -8,15 +8,12 @@
 #include <memory>
 
 #include "apps/commands.h"
+#include "apps/train_data.h"
 #include "engine/model/engine.h"
 #include "engine/train/data_split.h"
 #include "engine/train/eval.h"
 
 namespace cvla::app {
-
-// Defined in cmd_train.cc: --data FILE.h5 | synthetic:N.
-Result<std::unique_ptr<criticdrive::SampleSource>> open_train_data(const std::string& spec, nlohmann::json* info,
-                                                                   std::function<bool(int64_t)>* val_of);
 
 void add_eval_commands(CLI::App& app) {
   auto* ev = app.add_subcommand("eval", "Evaluate checkpoints");

@@ -16,6 +16,7 @@
 #include <memory>
 
 #include "apps/commands.h"
+#include "apps/train_data.h"
 #include "engine/model/engine.h"
 #include "engine/train/synthetic_samples.h"
 #include "engine/train/trainer.h"
@@ -29,12 +30,9 @@ namespace cvla::app {
 
 namespace fs = std::filesystem;
 
-// Opens --data for `train` and `eval` (declared again in cmd_eval.cc): a CriticDrive file
-// (engine/dataset/dataset_file.h), or "synthetic:N". `info` gets what the checkpoint manifest
-// records about the data (path, size, modification time, the file's attributes); `val_of`, for a
-// dataset file, the split the file records (by route unit, all seeds of a route on one side).
 Result<std::unique_ptr<criticdrive::SampleSource>> open_train_data(const std::string& spec, nlohmann::json* info,
-                                                                   std::function<bool(int64_t)>* val_of) {
+                                                                   std::function<bool(int64_t)>* val_of,
+                                                                   std::function<int(int64_t, int)>* fold_of) {  // apps/train_data.h
   nlohmann::json& i = *info;
   if (spec.rfind("synthetic:", 0) == 0) {
     train::SyntheticSpec ss;
@@ -75,6 +73,11 @@ Result<std::unique_ptr<criticdrive::SampleSource>> open_train_data(const std::st
                      {"samples", a.samples}};
   const dataset::DatasetFile* raw = f->get();
   if (val_of) *val_of = [raw](int64_t k) { return raw->split(k) == dataset::Split::Val; };
+  if (fold_of) {
+    *fold_of = [raw](int64_t k, int folds) {
+      return dataset::fold_of(raw->route_unit_at(raw->frame_route(raw->frame_of(k))), folds);
+    };
+  }
   return std::unique_ptr<criticdrive::SampleSource>(std::move(*f));
 #else
   return Status::error("--data " + spec + ": this build has no CriticDrive file reader (engine/dataset/dataset_file.h)"
@@ -86,7 +89,7 @@ namespace {
 
 struct TrainCli {
   train::TrainOptions opt;
-  std::string data, mix = "full", critic = "language";
+  std::string data, mix = "full", critic = "language", fold;
   bool no_augment = false, resplit = false;
 };
 
@@ -115,6 +118,9 @@ void add_common(CLI::App* c, TrainCli& o) {
       ->check(CLI::Range(int64_t{0}, int64_t{1} << 40));
   c->add_option("--val-max", t.val_max, "Validate on at most this many samples per epoch (default 2000)")
       ->check(CLI::Range(int64_t{0}, int64_t{1} << 40));
+  c->add_option("--fold", o.fold,
+                 "K/N: leave the training routes of cross-fitting fold K of N out of training (dataset files only; "
+                 "for `dataset build --stage1-folds`)");
   c->add_flag("--no-augment", o.no_augment, "No image augmentation");
   c->add_flag("--resume", t.resume, "Continue the run in --out from its last completed epoch");
   c->add_option("--stop-after-epoch", t.stop_after_epoch, "Stop after this epoch (continue later with --resume)")
@@ -137,8 +143,21 @@ void run_train(TrainCli& o) {
   }
   nlohmann::json info;
   std::function<bool(int64_t)> file_split;
-  auto src = open_train_data(o.data, &info, &file_split);
+  std::function<int(int64_t, int)> file_fold;
+  int fold_k = -1, fold_n = 0;
+  if (!o.fold.empty()) {
+    char tail = 0;
+    if (std::sscanf(o.fold.c_str(), "%d/%d%c", &fold_k, &fold_n, &tail) != 2 || fold_n < 2 || fold_k < 0 ||
+        fold_k >= fold_n)
+      return fail(kExitBadInput, "--fold " + o.fold + ": expected K/N with N >= 2 and 0 <= K < N");
+  }
+  auto src = open_train_data(o.data, &info, &file_split, &file_fold);
   if (!src) return fail(kExitBadInput, src.message());
+  if (fold_n > 0) {
+    if (!file_fold) return fail(kExitBadInput, "--fold: needs a dataset file as --data (" + o.data + " is not one)");
+    o.opt.held_out = [file_fold, fold_k, fold_n](int64_t i) { return file_fold(i, fold_n) == fold_k; };
+    o.opt.held_out_name = fmt::format("fold {}/{} (dataset::fold_of of the route unit)", fold_k, fold_n);
+  }
   if (file_split && !o.resplit) {
     o.opt.val_of = file_split;
     o.opt.split_name = "dataset file (/samples/split, by route unit)";

@@ -110,6 +110,10 @@ Split split_of(const std::string& unit, uint64_t seed, double val_fraction) {
   return u < val_fraction ? Split::Val : Split::Train;
 }
 
+int fold_of(const std::string& unit, int folds) {
+  return folds <= 1 ? 0 : static_cast<int>(splitmix64(fnv1a64("fold/" + unit)) % static_cast<uint64_t>(folds));
+}
+
 Result<std::vector<std::string>> list_shards(const std::vector<std::string>& inputs) {
   std::vector<std::string> out;
   if (inputs.empty()) return Status::error("--frames: no shard file or folder given");
@@ -144,6 +148,8 @@ Result<BuildSummary> build_dataset(const BuildOptions& opt) {
                                      to_string(opt.mix)));
   if (opt.mix == Mix::Full && opt.epas_per_frame == 0)
     return Status::error("--mix full needs EPAS samples: --epas-per-frame must be at least 1");
+  if (!opt.stage1_folds.empty() && (!opt.stage1 || opt.stage1_folds.size() < 2))
+    return Status::error("--stage1-folds: needs --stage1 (the deployed model, for validation routes) and at least 2 fold models");
   auto files = list_shards(opt.inputs);
   if (!files) return files.status();
 
@@ -357,7 +363,10 @@ Result<BuildSummary> build_dataset(const BuildOptions& opt) {
         };
         if (pools.gt.take(draw_rng)) add(criticdrive::SampleKind::GT, 0, fr.expert());
         if (opt.stage1 && pools.mgs.take(draw_rng)) {
-          auto plan = opt.stage1(fr);
+          const Stage1Fn& gen = split == Split::Train && !opt.stage1_folds.empty()
+                                    ? opt.stage1_folds[static_cast<size_t>(fold_of(unit, static_cast<int>(opt.stage1_folds.size())))]
+                                    : opt.stage1;
+          auto plan = gen(fr);
           if (!plan) {
             st = bad(srcs[si].path, fmt::format("frame {} (step {}): stage-1: {}", fi, fr.step, plan.message()));
             break;
@@ -435,6 +444,11 @@ Result<BuildSummary> build_dataset(const BuildOptions& opt) {
       c(h5::set_attr(root, "epas_per_frame", static_cast<int64_t>(opt.epas_per_frame), path));
       c(h5::set_attr(root, "val_fraction", opt.val_fraction, path));
       c(h5::set_attr(root, "stage1", opt.stage1 ? opt.stage1_name : std::string(), path));
+      if (!opt.stage1_folds.empty()) {
+        std::string names;
+        for (const auto& n : opt.stage1_fold_names) names += (names.empty() ? "" : ",") + n;
+        c(h5::set_attr(root, "stage1_folds", names, path));
+      }
       c(h5::set_attr(root, "image_height", static_cast<int64_t>(height), path));
       c(h5::set_attr(root, "image_width", static_cast<int64_t>(width), path));
       c(h5::set_attr(root, "shards", sum.shards, path));

@@ -96,6 +96,12 @@ struct BuildOptions {
   uint64_t seed = 0;
   Stage1Fn stage1;          // required for base and full
   std::string stage1_name;  // recorded in the file
+  // Cross-fitted MGS: when not empty (N >= 2 models), a frame of a *training* route unit u gets its
+  // MGS sample from stage1_folds[fold_of(u, N)], a model trained without that fold, so the critic
+  // learns from Stage-1's held-out errors instead of its (smaller) errors on routes it was fitted
+  // to; validation frames keep `stage1` (the deployed model, which never saw them).
+  std::vector<Stage1Fn> stage1_folds;
+  std::vector<std::string> stage1_fold_names;  // recorded in the file
   std::function<void(const std::string& line)> progress;  // after each shard; may be empty
 };
 
@@ -117,6 +123,10 @@ Result<BuildSummary> build_dataset(const BuildOptions& opt);
 // The split of a route unit ("<suite>/<route>") for a seed and validation fraction: a fixed hash,
 // so a unit keeps its split when shards are added.
 Split split_of(const std::string& unit, uint64_t seed, double val_fraction);
+
+// The cross-fitting fold (0 .. folds-1) of a route unit: a fixed hash of the unit alone, so a
+// Stage-1 run (`train stage1 --fold K/N`) and `dataset build --stage1-folds` agree on it.
+int fold_of(const std::string& unit, int folds);
 
 // A built dataset, open for reading. The sample and frame indexes are in memory; images are read
 // on demand (a small cache of recent frames). read() may be called from any thread: every HDF5 call

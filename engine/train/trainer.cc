@@ -12,6 +12,7 @@
 #include <map>
 #include <ostream>
 #include <random>
+#include <set>
 #include <sstream>
 
 #include "core/hash.h"
@@ -89,6 +90,7 @@ nlohmann::json result_options(const TrainOptions& o) {
                         {"max_shift_y", o.augment.max_shift_y}}},
                       {"config", o.config},
                       {"split", o.val_of ? o.split_name : std::string("route_key")}};
+  if (o.held_out) j["held_out"] = o.held_out_name;  // absent: none (runs before this option resume)
   if (o.stage == Stage::Stage2) {
     j["mix"] = to_string(o.mix);
     j["init"] = o.init;
@@ -508,6 +510,14 @@ Result<TrainSummary> run_training(const TrainOptions& o, const SampleSource& dat
   } else {
     split = split_by_route(data, o.val_fraction, o.seed, &used);
   }
+  if (o.held_out) {
+    std::set<std::string> kept;
+    std::vector<int64_t> train;
+    for (int64_t i : split.train)
+      if (!o.held_out(i)) train.push_back(i), kept.insert(data.route_key(i));
+    split.train = std::move(train);
+    split.train_routes.assign(kept.begin(), kept.end());
+  }
   if (split.train.empty()) return Status::error("the split leaves no training samples");
   auto sampler = WeightedSampler::create(data, split.train, shares);
   if (!sampler) return Status::error("training split: " + sampler.message());
@@ -580,6 +590,7 @@ Result<TrainSummary> run_training(const TrainOptions& o, const SampleSource& dat
                     {"epoch_samples", epoch_samples}, {"steps_per_epoch", steps_per_epoch},
                     {"total_steps", total_steps}}},
       {"train_options", ropts}};
+  if (o.held_out) sum.manifest["split"]["held_out"] = o.held_out_name;
   if (!o.val_of) {  // the hash split's parameters (a given split is described by its name)
     sum.manifest["split"]["seed"] = o.seed;
     sum.manifest["split"]["val_fraction"] = o.val_fraction;

@@ -91,6 +91,11 @@ struct TrainOptions {
   // manifest. A route key with samples on both sides is an error.
   std::function<bool(int64_t)> val_of;
   std::string split_name;
+  // Training samples for which `held_out` is true are left out of training (validation is
+  // unchanged): cross-fitting, where a model trained without one fold of the routes makes that
+  // fold's MGS samples (dataset build --stage1-folds). `held_out_name` goes into the manifest.
+  std::function<bool(int64_t)> held_out;
+  std::string held_out_name;
   int64_t max_samples = 0;     // use at most this many samples of the stage's kinds (0: all)
   int64_t epoch_samples = 0;   // draws per epoch (0: the number of training samples used)
   int64_t val_max = 2000;      // validate on at most this many samples (evenly spaced)

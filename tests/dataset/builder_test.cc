@@ -350,3 +350,71 @@ TEST(Builder, BadOptionsAndInputsAreOneLineErrors) {
   fs::remove_all(dir);
   fs::remove_all(empty);
 }
+
+// Cross-fitted MGS: a training route of fold K gets its MGS from fold model K (a model that never
+// saw it), a validation route from the deployed Stage-1; the fold is a fixed hash of the route
+// unit, so every seed of a route is in the same fold.
+TEST(Builder, CrossFittedMgsComeFromTheModelThatLeftTheRoutesFoldOut) {
+  std::string dir = make_shards("folds");
+  auto shifted = [](double dy) {
+    return Stage1Fn([dy](const FrameRecord& f) -> Result<Plan> {
+      Plan p = f.expert();
+      for (auto& q : p.route) q.y() += dy;
+      return p;
+    });
+  };
+  BuildOptions o;
+  o.inputs = {dir};
+  o.out = dir + "/folds.h5";
+  o.mix = Mix::Base;
+  o.val_fraction = 0.3;
+  o.stage1 = shifted(0.0);
+  o.stage1_folds = {shifted(1.0), shifted(2.0)};
+  o.stage1_fold_names = {"f0", "f1"};
+  auto sum = build_dataset(o);
+  ASSERT_TRUE(sum) << sum.message();
+  auto d = open_or_die(o.out);
+  ASSERT_TRUE(d);
+  std::set<int> folds_seen;
+  int val_mgs = 0;
+  for (int64_t i = 0; i < d->size(); ++i) {
+    if (d->kind(i) != criticdrive::SampleKind::MGS) continue;
+    criticdrive::TrainSample s;
+    ASSERT_TRUE(d->read(i, &s));
+    FrameRecord fr;
+    ASSERT_TRUE(d->read_frame(d->frame_of(i), &fr));
+    const std::string& unit = d->route_unit_at(d->frame_route(d->frame_of(i)));
+    const double dy = s.rough.route[0].y() - fr.expert().route[0].y();
+    if (d->split(i) == Split::Val) {
+      EXPECT_NEAR(dy, 0.0, 1e-5) << unit;
+      ++val_mgs;
+    } else {
+      const int k = fold_of(unit, 2);
+      folds_seen.insert(k);
+      EXPECT_NEAR(dy, 1.0 + k, 1e-5) << unit;
+    }
+  }
+  EXPECT_GT(val_mgs, 0);
+  EXPECT_EQ(folds_seen, (std::set<int>{0, 1}));
+  // One fold model is not cross-fitting; fold models without the deployed one are refused.
+  o.stage1_folds = {shifted(1.0)};
+  EXPECT_FALSE(build_dataset(o));
+  o.stage1_folds = {shifted(1.0), shifted(2.0)};
+  o.stage1 = nullptr;
+  EXPECT_FALSE(build_dataset(o));
+  fs::remove_all(dir);
+}
+
+TEST(Builder, FoldOfIsAFixedHashOfTheUnitInRange) {
+  std::map<int, int> count;
+  for (int r = 0; r < 400; ++r) {
+    const std::string unit = "train/" + std::to_string(r);
+    const int k = fold_of(unit, 3);
+    ASSERT_GE(k, 0);
+    ASSERT_LT(k, 3);
+    EXPECT_EQ(k, fold_of(unit, 3));
+    ++count[k];
+  }
+  for (int k = 0; k < 3; ++k) EXPECT_GT(count[k], 100) << k;  // roughly even
+  EXPECT_EQ(fold_of("train/7", 1), 0);
+}

@@ -72,6 +72,8 @@ TEST(DatasetCli, BadFlagsAndInputsAreOneLineErrorsWithExitTwo) {
   expect_bad(run("dataset build --frames " + dir + " --out " + dir + "/x.h5 --mix half"), "--mix 'half'");
   expect_bad(run("dataset build --frames " + dir + " --out " + dir + "/x.h5 --stage1 " + dir + "/no.ckpt"), "--stage1");
   expect_bad(run("dataset build --frames " + dir + " --out " + dir + "/x.h5 --val-fraction 2"), "--val-fraction");
+  expect_bad(run("dataset build --frames " + dir + " --out " + dir + "/x.h5 --stage1-folds " + dir + "/no0.ckpt," + dir +
+                 "/no1.ckpt"), "--stage1-folds " + dir + "/no0.ckpt");
   expect_bad(run("dataset build --out " + dir + "/x.h5"), "--frames");
   EXPECT_FALSE(fs::exists(dir + "/x.h5"));
   expect_bad(run("dataset stats " + dir + "/a.h5"), dir + "/a.h5: not a CriticDrive dataset");

@@ -163,5 +163,13 @@ TEST(TrainCli, Stage1TrainsResumesAndEvalPrintsAllSections) {
   CliRun nodata = run_cli("train stage1 --data /nonexistent.h5 --out " + dir + "/x");
   EXPECT_EQ(nodata.code, 2);
   EXPECT_EQ(nodata.err, "criticvla: --data /nonexistent.h5: no such file\n");
+  for (const char* f : {"2/2", "0/1", "-1/3", "1/2x", "half"}) {
+    CliRun fold = run_cli("train stage1 --data synthetic:36 --out " + dir + "/f --fold " + f);
+    EXPECT_EQ(fold.code, 2) << f;
+    EXPECT_EQ(fold.err, std::string("criticvla: --fold ") + f + ": expected K/N with N >= 2 and 0 <= K < N\n");
+  }
+  CliRun synth_fold = run_cli("train stage1 --data synthetic:36 --out " + dir + "/f --fold 0/2");
+  EXPECT_EQ(synth_fold.code, 2);
+  EXPECT_EQ(synth_fold.err, "criticvla: --fold: needs a dataset file as --data (synthetic:36 is not one)\n");
   fs::remove_all(dir);
 }

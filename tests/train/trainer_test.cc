@@ -371,6 +371,44 @@ TEST(Trainer, ResumeEqualsUninterrupted) {
   }
 }
 
+// Cross-fitting (`train stage1 --fold K/N`): the held-out training routes are left out of
+// training, validation is unchanged, and the manifest says so; a resume must hold out the same.
+TEST(Trainer, HeldOutRoutesAreLeftOutOfTraining) {
+  MemorySampleSource src(samples(24, 6, true));
+  std::set<std::string> keys;  // routes with GT samples (what Stage-1 reads)
+  for (int64_t i = 0; i < src.size(); ++i)
+    if (src.kind(i) == criticdrive::SampleKind::GT) keys.insert(src.route_key(i));
+  ASSERT_GE(keys.size(), 2u);
+  const std::string dropped = *keys.begin();
+  const std::string d = fresh_dir("heldout");
+  TrainOptions o = base_options(Stage::Stage1, d);
+  o.epochs = 2;
+  o.stop_after_epoch = 1;
+  o.held_out = [&](int64_t i) { return src.route_key(i) == dropped; };
+  o.held_out_name = "one route";
+  auto r = run_training(o, src, {}, nullptr);
+  ASSERT_TRUE(r) << r.message();
+  const auto& m = r->manifest;
+  EXPECT_EQ(m["split"]["held_out"], "one route");
+  EXPECT_EQ(m["split"]["train_routes"].get<int64_t>(), static_cast<int64_t>(keys.size()) - 1);
+  int64_t gt_of_others = 0;
+  for (int64_t i = 0; i < src.size(); ++i)
+    gt_of_others += src.kind(i) == criticdrive::SampleKind::GT && src.route_key(i) != dropped;
+  EXPECT_EQ(m["samples"]["train"]["gt"].get<int64_t>(), gt_of_others);
+  // Resuming with another held-out set is refused; holding out everything leaves nothing to train.
+  o.resume = true;
+  o.stop_after_epoch = 0;
+  o.held_out_name = "another route";
+  auto other = run_training(o, src, {}, nullptr);
+  ASSERT_FALSE(other);
+  EXPECT_NE(other.message().find("held_out"), std::string::npos) << other.message();
+  TrainOptions all = base_options(Stage::Stage1, fresh_dir("heldout_all"));
+  all.held_out = [](int64_t) { return true; };
+  all.held_out_name = "all";
+  EXPECT_EQ(run_training(all, src, {}, nullptr).message(), "the split leaves no training samples");
+  fs::remove_all(d);
+}
+
 TEST(Trainer, ClearErrors) {
   MemorySampleSource src(samples(12, 3, true));
   const std::string d = fresh_dir("err");
