@@ -82,6 +82,7 @@ void World::close() {
   }
   loaded_ = false;
   bodies_.clear();
+  courses_.clear();
   ego_.reset();
   b2_.reset();
 }
@@ -580,6 +581,7 @@ Status World::step(const Control& control) {
   auto t0 = Clock::now();
   try {
     libsumo::Simulation::step();
+    courses_.clear();
     timings_.sumo_us = us_since(t0);
     auto t1 = Clock::now();
     if (Status st = read_sumo_actors(); !st) return st;
@@ -637,6 +639,18 @@ CriteriaTick World::criteria_tick() const {
 }
 
 Polyline World::vehicle_course(const std::string& id, double half_length, double* s0) const {
+  auto it = courses_.find(id);
+  if (it == courses_.end() || it->second.half_length != half_length) {
+    Course c;
+    c.half_length = half_length;
+    c.line = compute_vehicle_course(id, half_length, &c.s0);
+    it = courses_.insert_or_assign(id, std::move(c)).first;
+  }
+  *s0 = it->second.s0;
+  return it->second.line;
+}
+
+Polyline World::compute_vehicle_course(const std::string& id, double half_length, double* s0) const {
   // The lanes ahead on the vehicle's route: the rest of its lane, then for each next lane the
   // junction's internal lane(s) leading to it. Enough for the forecast horizon, no more.
   constexpr double kMaxForecastSpeed = 20.0;  // m/s: the course covers this speed's reach

@@ -60,7 +60,8 @@ class World {
   const TickTimings& timings() const { return timings_; }
   // The course ahead of SUMO vehicle `id` along its route's lanes (with the junctions' internal
   // lanes), about 120 m; *s0 = where its centre is on it (`half_length` behind its front).
-  // Empty when SUMO does not know the vehicle's lane.
+  // Empty when SUMO does not know the vehicle's lane. Computed once per vehicle between SUMO
+  // steps (the snapshot's futures and the background's yield both ask each tick).
   Polyline vehicle_course(const std::string& id, double half_length, double* s0) const;
   // Control perturbation hooks for scenarios (e.g. ControlLoss): added to the next controls.
   void set_control_noise(double steer, double throttle) { noise_steer_ = steer, noise_throttle_ = throttle; }
@@ -84,6 +85,12 @@ class World {
   LaneMap lanes_;
   // Each lane's links as (approached lane, internal lane via which), read at load.
   std::unordered_map<std::string, std::vector<std::pair<std::string, std::string>>> lane_links_;
+  struct Course {
+    double half_length = 0, s0 = 0;
+    Polyline line;
+  };
+  mutable std::unordered_map<std::string, Course> courses_;  // this tick's vehicle_course results
+  Polyline compute_vehicle_course(const std::string& id, double half_length, double* s0) const;
   DenseRoute route_;
   std::vector<std::string> route_lanes_;  // lane ids the dense route runs on, in order
   std::unique_ptr<b2World> b2_;
