@@ -24,7 +24,6 @@ find_package(tomlplusplus REQUIRED)
 find_package(Torch REQUIRED)  # libtorch 1.13 (Debian libtorch-dev), CPU
 find_package(HDF5 REQUIRED COMPONENTS C)  # CriticDrive files (libhdf5-dev, serial)
 
-
 # One static library per module; each module's sources are the .cc files of its folder
 # (recursively), less the subfolders named after EXCLUDE (those are modules of their own).
 function(cvla_module name dir)
