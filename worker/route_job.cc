@@ -70,10 +70,11 @@ void area_resize(const Image& in, int height, int width, Image* out) {
 
 // The variant part of a shard's name: a short hash of the job's own settings other than
 // sim.collect.* ("" when there are none), so variants of one route and seed never share a file.
+// The driver (sim.collect.driver*) counts: its drive is another variant of the route.
 std::string variant_hash(const std::map<std::string, std::string>& settings) {
   std::string canon;
   for (const auto& [k, v] : settings)
-    if (!dataset::is_collect_key(k)) canon += k + "=" + v + "\n";
+    if (!dataset::is_collect_key(k) || dataset::is_driver_key(k)) canon += k + "=" + v + "\n";
   return canon.empty() ? std::string() : hex64(fnv1a64(canon)).substr(0, 8);
 }
 
@@ -106,6 +107,15 @@ Result<RouteRecord> run_route_job(const RouteJob& job,
     if ((**collect).every % std::max(1, (*agent)->tick_interval()) != 0)
       return Status::error(fmt::format("sim.collect.every: {} is not a multiple of the agent's {} ticks per step",
                                        (**collect).every, (*agent)->tick_interval()));
+    std::unique_ptr<Agent> driver;
+    if (!(**collect).driver.empty()) {
+      auto d = make_agent((**collect).driver);
+      if (!d) return Status::error("sim.collect.driver: " + d.message());
+      if ((*d)->tick_interval() != (*agent)->tick_interval())
+        return Status::error(fmt::format("sim.collect.driver: {} steps every {} ticks, the expert every {}",
+                                         (**collect).driver, (*d)->tick_interval(), (*agent)->tick_interval()));
+      driver = std::move(*d);
+    }
     std::error_code ec;
     std::filesystem::create_directories((**collect).dir, ec);
     if (ec) return Status::error(fmt::format("sim.collect.dir: {}: {}", (**collect).dir, ec.message()));
@@ -119,9 +129,10 @@ Result<RouteRecord> run_route_job(const RouteJob& job,
     info.scenario_name = def->meta.scenario_name;
     info.town = def->meta.town;
     info.weather_id = def->meta.weather_id;
-    info.agent = job.agent;
+    info.agent = (**collect).driver.empty() ? job.agent : (**collect).driver;  // who drove; labels: the expert
     info.settings = nlohmann::json(job.settings).dump();
-    collector = std::make_unique<dataset::CollectingAgent>(std::move(*agent), **collect, std::move(info), area_resize);
+    collector = std::make_unique<dataset::CollectingAgent>(std::move(*agent), **collect, std::move(info), area_resize,
+                                                           std::move(driver));
   }
   std::unique_ptr<ScenarioHooks> hooks = def->make_hooks ? def->make_hooks() : nullptr;
   Agent& driver = collector ? static_cast<Agent&>(*collector) : **agent;

@@ -16,6 +16,8 @@ constexpr const char* kDirKey = "sim.collect.dir";
 constexpr const char* kEveryKey = "sim.collect.every";
 constexpr const char* kPerturbKey = "sim.collect.perturb";
 constexpr const char* kStillKey = "sim.collect.still_every";
+constexpr const char* kDriverKey = "sim.collect.driver";
+constexpr const char* kDriverModelKey = "sim.collect.driver_model";
 constexpr double kTick = 0.05;  // s, the world's fixed step (sim/world.h kTickSeconds)
 
 enum PerturbKind { kSteer = 0, kBrake = 1, kThrottle = 2 };
@@ -23,6 +25,7 @@ enum PerturbKind { kSteer = 0, kBrake = 1, kThrottle = 2 };
 }  // namespace
 
 bool is_collect_key(const std::string& key) { return key.rfind("sim.collect.", 0) == 0; }
+bool is_driver_key(const std::string& key) { return key == kDriverKey || key == kDriverModelKey; }
 
 Result<std::optional<CollectOptions>> parse_collect_settings(const std::map<std::string, std::string>& s) {
   CollectOptions o;
@@ -53,11 +56,19 @@ Result<std::optional<CollectOptions>> parse_collect_settings(const std::map<std:
         return Status::error(fmt::format("{}: '{}' is not an integer in [0, 100000]", k, v));
       o.still_every = static_cast<int>(x);
       still = true;
+    } else if (k == kDriverKey) {
+      if (v.empty() || v == "expert") return Status::error(fmt::format("{}: '{}' is not another agent's name", k, v));
+      o.driver = v;
+    } else if (k == kDriverModelKey) {
+      if (v.empty()) return Status::error(fmt::format("{}: empty path", k));
+      o.driver_model = v;
     } else {
-      return Status::error(
-          fmt::format("unknown setting '{}' ({}, {}, {}, {})", k, kDirKey, kEveryKey, kPerturbKey, kStillKey));
+      return Status::error(fmt::format("unknown setting '{}' ({}, {}, {}, {}, {}, {})", k, kDirKey, kEveryKey,
+                                       kPerturbKey, kStillKey, kDriverKey, kDriverModelKey));
     }
   }
+  if (!o.driver_model.empty() && o.driver.empty())
+    return Status::error(fmt::format("{} needs {}", kDriverModelKey, kDriverKey));
   if (!still) o.still_every = (o.still_every + o.every - 1) / o.every * o.every;  // the default, on the grid
   if (o.still_every % o.every != 0)
     return Status::error(fmt::format("{}: {} is not a multiple of {} ({})", kStillKey, o.still_every, kEveryKey, o.every));
@@ -67,8 +78,9 @@ Result<std::optional<CollectOptions>> parse_collect_settings(const std::map<std:
 }
 
 CollectingAgent::CollectingAgent(std::unique_ptr<Agent> inner, CollectOptions opt, ShardInfo info,
-                                 ImageResizer resize)
+                                 ImageResizer resize, std::unique_ptr<Agent> driver)
     : inner_(std::move(inner)),
+      driver_(std::move(driver)),
       opt_(std::move(opt)),
       resize_(std::move(resize)),
       rng_(derive_seed(info.seed ^ fnv1a64(info.route_key), "collect.perturb")) {
@@ -103,11 +115,30 @@ void CollectingAgent::track_stop_signs(const PrivilegedSnapshot& s, double dt) {
   }
 }
 
+Status CollectingAgent::setup(const AgentContext& ctx) {
+  if (Status st = inner_->setup(ctx); !st) return st;
+  if (!driver_) return Status::ok();
+  AgentContext dctx;
+  dctx.route = ctx.route;
+  dctx.seed = ctx.seed;
+  if (!opt_.driver_model.empty()) dctx.settings["model"] = opt_.driver_model;
+  if (Status st = driver_->setup(dctx); !st) return Status::error("sim.collect.driver: " + st.message());
+  return Status::ok();
+}
+
 Result<AgentOutput> CollectingAgent::step(const SensorFrame& frame, const PrivilegedSnapshot* priv) {
   auto r = inner_->step(frame, priv);
   if (!r) return r;
   if (!priv) return Status::error("collect: the agent got no privileged snapshot");
-  AgentOutput out = std::move(r).value();
+  const std::optional<Plan> label = r->plan;  // the expert's plan from this state
+  AgentOutput out;
+  if (driver_) {
+    auto d = driver_->step(frame, driver_->wants_privileged() ? priv : nullptr);
+    if (!d) return Status::error("sim.collect.driver: " + d.message());
+    out = std::move(d).value();
+  } else {
+    out = std::move(r).value();
+  }
   const double dt = last_time_ < 0 ? kTick * tick_interval() : frame.time - last_time_;
   last_time_ = frame.time;
   track_stop_signs(*priv, dt);
@@ -154,7 +185,7 @@ Result<AgentOutput> CollectingAgent::step(const SensorFrame& frame, const Privil
     }
     return out;  // a perturbed frame is not an expert frame
   }
-  if ((tick - 1) % opt_.every != 0 || !out.plan) return out;
+  if ((tick - 1) % opt_.every != 0 || !label) return out;
   if (opt_.still_every > 0 && still_since_ >= 0 && frame.time - still_since_ > kStillGrace &&
       (tick - 1) % opt_.still_every != 0)
     return out;  // standing for a while: thinned
@@ -171,7 +202,7 @@ Result<AgentOutput> CollectingAgent::step(const SensorFrame& frame, const Privil
   rec.target_points.resize(kTargetPoints);
   criticdrive::SnapshotContext ctx;
   ctx.served_stop_signs.assign(served_.begin(), served_.end());
-  rec.scene = criticdrive::input_from_snapshot(*priv, *out.plan, *out.plan, ctx);
+  rec.scene = criticdrive::input_from_snapshot(*priv, *label, *label, ctx);
   rec.scene.lanes = nullptr;  // the shard's lane map replaces the world's pointer
   rec.ego_pose = priv->ego.pose();
   rec.scene.lane_pose = rec.ego_pose;

@@ -17,6 +17,13 @@
 //                             `every`, 0 = off (default 40: one frame per 2 s), so a route stuck
 //                             behind an obstacle until the tick cap does not fill the data with
 //                             the same standing frame.
+//   sim.collect.driver=AGENT  another agent drives (its controls move the car, the record is its
+//                             drive) while the expert rides along and labels every kept frame with
+//                             the plan it would follow from there: DAgger-style frames of the
+//                             states that agent gets itself into (e.g. stage1: the model's own
+//                             closed-loop mistakes, for the critic's MGS samples). Default: the
+//                             expert drives. Perturbations, if any, act on the driver's control.
+//   sim.collect.driver_model=PATH  the driver's agent.model (a model agent's checkpoint).
 // Collection needs the privileged expert and the front camera (sim.camera=on); anything else is a
 // one-line error before the route runs.
 //
@@ -43,6 +50,8 @@ struct CollectOptions {
   int every = 5;
   double perturb = 0.0;  // per second
   int still_every = 40;  // ticks; 0 = keep standing frames at `every`
+  std::string driver;        // "" : the expert drives; else the agent whose control is applied
+  std::string driver_model;  // the driver's agent.model ("" : its default)
   int image_height = 64, image_width = 128;  // the model's input size (engine/model/config.h)
 };
 
@@ -51,6 +60,9 @@ struct CollectOptions {
 Result<std::optional<CollectOptions>> parse_collect_settings(const std::map<std::string, std::string>& settings);
 // True for the keys parse_collect_settings owns.
 bool is_collect_key(const std::string& key);
+// True for the sim.collect.* keys that change what is driven (the driver): they are part of a
+// shard's variant, so a DAgger shard never shares a file name with the expert's of that route.
+bool is_driver_key(const std::string& key);
 
 // The perturbation model's numbers (ours).
 constexpr double kPerturbMinDuration = 0.5, kPerturbMaxDuration = 1.5;  // s
@@ -66,13 +78,18 @@ using ImageResizer = std::function<void(const Image& in, int height, int width, 
 
 class CollectingAgent : public Agent {
  public:
-  // `info` names the shard (suite, route, seed, variant, route key, scenario ...).
-  CollectingAgent(std::unique_ptr<Agent> inner, CollectOptions opt, ShardInfo info, ImageResizer resize);
-  std::string name() const override { return inner_->name(); }
-  Status setup(const AgentContext& ctx) override { return inner_->setup(ctx); }
+  // `info` names the shard (suite, route, seed, variant, route key, scenario ...). `inner` is the
+  // expert (the labels); `driver`, when given (opt.driver), drives: step() returns its output.
+  // The two must step at the same tick interval.
+  CollectingAgent(std::unique_ptr<Agent> inner, CollectOptions opt, ShardInfo info, ImageResizer resize,
+                  std::unique_ptr<Agent> driver = nullptr);
+  std::string name() const override { return (driver_ ? driver_ : inner_)->name(); }
+  // The expert gets `ctx`; the driver the same route and seed with agent.model = opt.driver_model.
+  Status setup(const AgentContext& ctx) override;
   Result<AgentOutput> step(const SensorFrame& frame, const PrivilegedSnapshot* priv) override;
   bool wants_privileged() const override { return inner_->wants_privileged(); }
   int tick_interval() const override { return inner_->tick_interval(); }
+  nlohmann::json stats() const override { return (driver_ ? driver_ : inner_)->stats(); }
 
   // The shard of the route so far, with the record's outcome in its info (ticks, route_end).
   Shard finish(int ticks, const std::string& route_end);
@@ -84,7 +101,7 @@ class CollectingAgent : public Agent {
  private:
   void track_stop_signs(const PrivilegedSnapshot& s, double dt);
 
-  std::unique_ptr<Agent> inner_;
+  std::unique_ptr<Agent> inner_, driver_;
   CollectOptions opt_;
   ImageResizer resize_;
   Shard shard_;

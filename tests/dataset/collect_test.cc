@@ -144,6 +144,54 @@ TEST(Collect, StandingStillIsThinned) {
   fs::remove_all(dir);
 }
 
+TEST(Collect, AnotherDriverDrivesWhileTheExpertLabels) {
+  // DAgger-style: cruise drives (the record is cruise's own drive), the expert labels the frames.
+  std::string dir = temp_dir("driver");
+  RouteJob job = collect_job(dir, 160, "", "");
+  job.settings["sim.collect.driver"] = "cruise";
+  std::map<int, double> speeds;  // tick -> the ego's speed in the drive
+  int outputs_with_plan = 0;
+  auto rec = run_route_job(job, [&](const World& w, const SensorFrame&, const AgentOutput* out) {
+    speeds[w.tick()] = w.ego().speed;
+    outputs_with_plan += out && out->plan;  // cruise's outputs carry no plan; the expert's do
+  });
+  ASSERT_TRUE(rec) << rec.message();
+  EXPECT_EQ(outputs_with_plan, 0);
+  RouteJob plain;
+  plain.suite = job.suite;
+  plain.route = job.route;
+  plain.seed = job.seed;
+  plain.agent = "cruise";
+  plain.settings = {{"sim.max_ticks", "160"}};
+  auto cruise = run_route_job(plain);
+  ASSERT_TRUE(cruise) << cruise.message();
+  EXPECT_EQ(rec->ticks, cruise->ticks);
+  EXPECT_EQ(rec->status(), cruise->status());
+  EXPECT_DOUBLE_EQ(rec->route_completion, cruise->route_completion);
+  std::vector<std::string> files;
+  for (const auto& e : fs::directory_iterator(dir)) files.push_back(e.path().string());
+  ASSERT_EQ(files.size(), 1u);
+  auto shard = read_shard(files[0]);
+  ASSERT_TRUE(shard) << shard.message();
+  EXPECT_EQ(shard->info.agent, "cruise");
+  EXPECT_EQ(static_cast<int>(shard->frames.size()), (rec->ticks + 4) / 5);
+  // The labels are the expert's: it plans to slow for the walker that cruise drives on towards
+  // (its plan covers well under the distance cruise's speed would in 2.5 s).
+  int slower = 0;
+  for (const auto& f : shard->frames) {
+    ASSERT_TRUE(speeds.count(f.step)) << f.step;
+    EXPECT_NEAR(f.speed, speeds[f.step], 0.05);
+    slower += f.speed > 2.0 && f.expert().speed[9].norm() < 0.5 * 2.5 * f.speed;
+  }
+  EXPECT_GT(slower, 0);
+  // Not the file the expert's own collection of this route and seed writes.
+  RouteJob expert = collect_job(dir, 20, "", "");
+  auto erec = run_route_job(expert);
+  ASSERT_TRUE(erec) << erec.message();
+  EXPECT_NE(erec->agent_stats.value("collect_file", std::string()), files[0]);
+  fs::remove_all(dir);
+}
+
 TEST(Collect, SettingErrorsAreOneLineBeforeTheRouteRuns) {
   std::string dir = temp_dir("errors");
   auto expect_error = [&](RouteJob job, const std::string& needle) {
@@ -169,6 +217,15 @@ TEST(Collect, SettingErrorsAreOneLineBeforeTheRouteRuns) {
   job = collect_job(dir, 50, "", "");
   job.settings["sim.collect.still_every"] = "12";
   expect_error(job, "sim.collect.still_every: 12 is not a multiple of sim.collect.every (5)");
+  job = collect_job(dir, 50, "", "");
+  job.settings["sim.collect.driver"] = "expert";
+  expect_error(job, "sim.collect.driver: 'expert' is not another agent's name");
+  job = collect_job(dir, 50, "", "");
+  job.settings["sim.collect.driver"] = "nobody";
+  expect_error(job, "sim.collect.driver: ");
+  job = collect_job(dir, 50, "", "");
+  job.settings["sim.collect.driver_model"] = "x.ckpt";
+  expect_error(job, "sim.collect.driver_model needs sim.collect.driver");
   job = collect_job(dir, 50, "", "");
   job.settings["sim.camera"] = "off";
   expect_error(job, "needs the front camera");
