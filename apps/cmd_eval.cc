@@ -6,6 +6,7 @@
 #include <functional>
 #include <iostream>
 #include <memory>
+#include <regex>
 
 #include "apps/commands.h"
 #include "apps/train_data.h"
@@ -19,7 +20,7 @@ void add_eval_commands(CLI::App& app) {
   auto* ev = app.add_subcommand("eval", "Evaluate checkpoints");
   ev->require_subcommand(1);
   struct Opts {
-    std::string data, model, split = "val", decode = "constrained", gate = "off";
+    std::string data, model, split = "val", decode = "constrained", gate = "off", route_keys;
     int64_t max_samples = 0;
     double risk_margin = 0.0;
     double val_fraction = -1;
@@ -40,6 +41,9 @@ void add_eval_commands(CLI::App& app) {
       ->check(CLI::Range(0.0, 100.0));
   ol->add_option("--val-fraction", o->val_fraction, "Override the checkpoint's split fraction")->check(CLI::Range(0.0, 0.95));
   ol->add_option("--seed", o->seed, "Override the checkpoint's split seed")->check(CLI::Range(int64_t{0}, INT64_MAX));
+  ol->add_option("--route-keys", o->route_keys,
+                 "Only samples whose route key matches this regex (ECMAScript, searched), e.g. '/seed[0-9]+/' for "
+                 "the shards another driver made (their keys carry a variant)");
   ol->add_flag("--json", o->json, "Print the report as JSON");
   ol->callback([o] {
     if (o->split != "val" && o->split != "train" && o->split != "all")
@@ -57,6 +61,14 @@ void add_eval_commands(CLI::App& app) {
       if (settings->gate_on_risk)
         return fail(kExitBadInput, "--gate " + o->gate + ": " + o->model + " has an implicit critic, which writes no critique");
       settings->mode = model::CriticMode::Implicit;
+    }
+    std::optional<std::regex> keys;
+    if (!o->route_keys.empty()) {
+      try {
+        keys.emplace(o->route_keys, std::regex::ECMAScript);
+      } catch (const std::regex_error& e) {
+        return fail(kExitBadInput, "--route-keys '" + o->route_keys + "': not a regular expression (" + e.what() + ")");
+      }
     }
     nlohmann::json info;
     std::function<bool(int64_t)> file_split;
@@ -79,6 +91,14 @@ void add_eval_commands(CLI::App& app) {
       auto s = train::split_by_route(**data, fraction, seed);
       idx = o->split == "val" ? s.val : s.train;
     }
+    if (keys) {
+      std::vector<int64_t> kept;
+      for (int64_t i : idx)
+        if (std::regex_search((*data)->route_key(i), *keys)) kept.push_back(i);
+      if (kept.empty())
+        return fail(kExitBadInput, fmt::format("--route-keys '{}': no {} sample's route key matches", o->route_keys, o->split));
+      idx = std::move(kept);
+    }
     idx = train::evenly_spaced(idx, o->max_samples);
     if (idx.empty()) return fail(kExitBadInput, fmt::format("--split {}: no samples in {}", o->split, o->data));
     const bool critic = meta.stage == "stage2";
@@ -90,6 +110,7 @@ void add_eval_commands(CLI::App& app) {
     rep->split = o->split == "all" ? "all"
                  : use_file ? o->split + " (the dataset file's split)"
                             : fmt::format("{} (routes by key, seed {}, fraction {})", o->split, seed, fraction);
+    if (keys) rep->split += fmt::format(", route keys matching '{}'", o->route_keys);
     if (o->json)
       std::cout << rep->to_json().dump(2) << std::endl;
     else

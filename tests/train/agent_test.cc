@@ -2,6 +2,8 @@
 // route with a freshly initialised small checkpoint, setup errors, `train` and `eval open-loop` on
 // synthetic samples. (The test binary does not build `criticvla`; build it first.)
 #include <gtest/gtest.h>
+
+#include <algorithm>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -156,6 +158,23 @@ TEST(TrainCli, Stage1TrainsResumesAndEvalPrintsAllSections) {
   auto j = nlohmann::json::parse(ej.out);
   EXPECT_EQ(j["stage"], "stage1");
   EXPECT_TRUE(j["waypoint_l2"]["mgs"].contains("stage1"));
+  // --route-keys keeps the samples of the matching routes only; a bad pattern or no match: exit 2.
+  CliRun ek = run_cli("eval open-loop --split all --data synthetic:36 --model " + dir + "/last.ckpt --json");
+  CliRun ekf = run_cli("eval open-loop --split all --data synthetic:36 --model " + dir +
+                       "/last.ckpt --json --route-keys '/[01]$'");
+  ASSERT_EQ(ek.code, 0) << ek.err;
+  ASSERT_EQ(ekf.code, 0) << ekf.err;
+  auto jk = nlohmann::json::parse(ek.out), jkf = nlohmann::json::parse(ekf.out);
+  EXPECT_GT(jkf["samples"].get<int64_t>(), 0);
+  EXPECT_LT(jkf["samples"].get<int64_t>(), jk["samples"].get<int64_t>());
+  EXPECT_LT(jkf["routes"].get<int64_t>(), jk["routes"].get<int64_t>());
+  CliRun kbad = run_cli("eval open-loop --data synthetic:36 --model " + dir + "/last.ckpt --route-keys '('");
+  EXPECT_EQ(kbad.code, 2);
+  EXPECT_EQ(kbad.err.rfind("criticvla: --route-keys '(': not a regular expression", 0), 0u) << kbad.err;
+  EXPECT_EQ(std::count(kbad.err.begin(), kbad.err.end(), '\n'), 1) << kbad.err;
+  CliRun knone = run_cli("eval open-loop --data synthetic:36 --model " + dir + "/last.ckpt --route-keys nomatch");
+  EXPECT_EQ(knone.code, 2);
+  EXPECT_EQ(knone.err, "criticvla: --route-keys 'nomatch': no val sample's route key matches\n");
   // Bad flags: exit 2 and one line.
   CliRun bad = run_cli("train stage2 --data synthetic:36 --init " + dir + "/last.ckpt --out " + dir + "/s3 --mix half");
   EXPECT_EQ(bad.code, 2);
