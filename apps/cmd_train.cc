@@ -138,6 +138,11 @@ void run_train(TrainCli& o) {
     if (o.critic != "language" && o.critic != "implicit")
       return fail(kExitBadInput, "--critic: expected language or implicit, got '" + o.critic + "'");
     o.opt.implicit_critic = o.critic == "implicit";
+    const std::string& reads = o.opt.refine_reads;
+    if (!reads.empty() && reads != "all" && reads != "decisions")
+      return fail(kExitBadInput, "--refine-reads: expected all or decisions, got '" + reads + "'");
+    if (!reads.empty() && o.opt.implicit_critic)
+      return fail(kExitBadInput, "--refine-reads needs stage2 with the language critic");
     std::error_code ec;
     if (!fs::is_regular_file(o.opt.init, ec)) return fail(kExitBadInput, "--init " + o.opt.init + ": no such file");
   }
@@ -201,6 +206,9 @@ void add_train_commands(CLI::App& app) {
                  "Share of samples whose refinement reads the model's own generated critique instead of the "
                  "annotator's (default 0; the language loss always targets the annotator's)")
       ->check(CLI::Range(0.0, 1.0));
+  s2->add_option("--refine-reads", o2->opt.refine_reads,
+                 "all (the paper: the refinement attends to the whole critique) or decisions (only up to its first "
+                 "number: the risks and reduce/increase/maintain); default: the --init checkpoint's");
   s2->add_option("--w-lang", o2->opt.w_lang, "Loss weight of the critique cross-entropy (default 1)")
       ->check(CLI::Range(0.0, 1e6));
   s2->callback([o2] { run_train(*o2); });

@@ -63,6 +63,8 @@ Status ModelConfig::finalize() {
   if (lora_rank < 1 || !(lora_alpha > 0)) return bad("lora_rank and lora_alpha must be positive");
   if (enc_hidden1 < 1 || enc_hidden2 < 1 || adaptor_hidden < 1) return bad("encoder/adaptor widths must be >= 1");
   if (max_text_tokens < 8 || max_text_tokens > 512) return bad("max_text_tokens must be in 8..512");
+  if (refine_reads != "all" && refine_reads != "decisions")
+    return bad("refine_reads must be all or decisions, not '" + refine_reads + "'");
   if (vocab_size != tk.size() || tokenizer != tk.version())
     return bad("built for tokenizer " + tokenizer + " (" + std::to_string(vocab_size) +
                " tokens), this build has " + tk.version() + " (" + std::to_string(tk.size()) + ")");
@@ -70,7 +72,7 @@ Status ModelConfig::finalize() {
 }
 
 nlohmann::json ModelConfig::to_json() const {
-  return nlohmann::json{{"image_height", image_height},   {"image_width", image_width},
+  nlohmann::json j{{"image_height", image_height},   {"image_width", image_width},
                         {"conv_channels", conv_channels}, {"conv_kernels", conv_kernels},
                         {"conv_strides", conv_strides},   {"d_model", d_model},
                         {"n_heads", n_heads},             {"n_layers", n_layers},
@@ -83,6 +85,10 @@ nlohmann::json ModelConfig::to_json() const {
                         {"target_scale", target_scale},   {"speed_scale", speed_scale},
                         {"plan_scale", plan_scale},       {"vocab_size", vocab_size},
                         {"tokenizer", tokenizer}};
+  // Written only when not the default, so checkpoints of the paper's critic keep the layout older
+  // builds read.
+  if (refine_reads != "all") j["refine_reads"] = refine_reads;
+  return j;
 }
 
 Result<ModelConfig> ModelConfig::from_json(const nlohmann::json& j) {
@@ -114,8 +120,10 @@ Result<ModelConfig> ModelConfig::from_json(const nlohmann::json& j) {
   get(j, "plan_scale", c.plan_scale, err);
   get(j, "vocab_size", c.vocab_size, err);
   get(j, "tokenizer", c.tokenizer, err);
+  if (j.contains("refine_reads")) get(j, "refine_reads", c.refine_reads, err);  // absent before it existed
   if (!err.empty()) return Status::error(err);
   auto known = c.to_json();
+  known["refine_reads"] = c.refine_reads;
   for (auto it = j.begin(); it != j.end(); ++it)
     if (!known.contains(it.key())) return Status::error("model config: unknown key '" + it.key() + "'");
   return c;
@@ -123,6 +131,7 @@ Result<ModelConfig> ModelConfig::from_json(const nlohmann::json& j) {
 
 Status ModelConfig::set(const std::string& key, const std::string& value) {
   auto j = to_json();
+  j["refine_reads"] = refine_reads;
   if (!j.contains(key)) return Status::error("model config: unknown key '" + key + "'");
   auto& slot = j[key];
   try {
@@ -153,6 +162,7 @@ Status ModelConfig::set(const std::string& key, const std::string& value) {
 
 std::string ModelConfig::diff(const ModelConfig& other) const {
   auto a = to_json(), b = other.to_json();
+  a["refine_reads"] = refine_reads, b["refine_reads"] = other.refine_reads;
   for (auto it = a.begin(); it != a.end(); ++it)
     if (*it != b[it.key()]) return it.key() + " " + value_text(*it) + " vs " + value_text(b[it.key()]);
   return "";

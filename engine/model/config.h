@@ -38,6 +38,13 @@ struct ModelConfig {
   double lora_alpha = 16.0;
   int enc_hidden1 = 256, enc_hidden2 = 512, adaptor_hidden = 256;
   int max_text_tokens = 48;  // critique tokens between BOS and EOS
+  // What of the critique the refinement queries attend to. "all" (the paper): every critique
+  // token. "decisions": the critique up to its first number (the six risk decisions and the
+  // longitudinal action: reduce / increase / maintain), nothing from the first digit on. The
+  // annotator's numbers come from the expert's plan, so a refinement trained reading them copies
+  // them, and at inference it copies the critic's own guesses. Changes no weight shapes (a Stage-2
+  // option: `train stage2 --refine-reads`); absent in a checkpoint's config = "all".
+  std::string refine_reads = "all";
   // Input scales (inputs are multiplied by these).
   double target_scale = 0.05, speed_scale = 0.1, plan_scale = 0.1;
   // The tokenizer's vocabulary (size and version) the language head was built for.

@@ -157,6 +157,23 @@ Tensor causal_mask(int64_t n, int64_t past) {
   return torch::full({n, past + n}, -std::numeric_limits<float>::infinity()).triu(past + 1);
 }
 
+bool is_digit_token(int id) {
+  static const std::vector<int> digits = [] {
+    std::vector<int> d;
+    for (int i = 0; i < 10; ++i) d.push_back(Tokenizer::get().id(std::to_string(i)));
+    return d;
+  }();
+  return std::find(digits.begin(), digits.end(), id) != digits.end();
+}
+
+int64_t refine_visible_text(const std::vector<int>& ids, const ModelConfig& c) {
+  const int64_t n = static_cast<int64_t>(ids.size());
+  if (c.refine_reads != "decisions") return n;
+  for (int64_t i = 0; i < n; ++i)
+    if (is_digit_token(ids[static_cast<size_t>(i)])) return i;
+  return n;
+}
+
 // ---------------------------------------------------------------------------------------------
 // Passes
 
@@ -313,6 +330,21 @@ CriticForward CriticVLAImpl::critic(const Tensor& ctx, const PlanBatch& a0, cons
     Tensor causal = idx.unsqueeze(0) > idx.unsqueeze(1);  // [T, T] key > query
     Tensor pad = (idx.unsqueeze(0) >= (P + text->len).unsqueeze(1)) & (idx.unsqueeze(0) < P + L);  // [B, T]
     Tensor blocked = causal.unsqueeze(0) | pad.unsqueeze(1);
+    if (cfg_.refine_reads == "decisions") {
+      // The refinement rows [P + L, T) do not see text keys from each sample's first digit on.
+      Tensor ids = text->ids.contiguous();
+      std::vector<int64_t> vis(static_cast<size_t>(B));
+      auto acc = ids.accessor<int64_t, 2>();
+      for (int64_t b = 0; b < B; ++b) {
+        std::vector<int> row(static_cast<size_t>(text->len[b].item<int64_t>()));
+        for (size_t i = 0; i < row.size(); ++i) row[i] = static_cast<int>(acc[b][static_cast<int64_t>(i)]);
+        vis[static_cast<size_t>(b)] = refine_visible_text(row, cfg_);
+      }
+      Tensor first = torch::tensor(vis);
+      Tensor hidden = (idx.unsqueeze(0) >= (P + first).unsqueeze(1)) & (idx.unsqueeze(0) < P + L);  // [B, T] keys
+      Tensor rows = idx >= P + L;                                                                   // [T] queries
+      blocked = blocked | (rows.view({1, T, 1}) & hidden.unsqueeze(1));
+    }
     Tensor mask = torch::zeros({B, T, T}).masked_fill(blocked, -std::numeric_limits<float>::infinity()).unsqueeze(1);
     Tensor h = backbone(w, x, nullptr, mask);
     out.logits = lm_logits(h.narrow(1, P, L));
@@ -481,6 +513,15 @@ Result<TextBatch> make_text_batch(const std::vector<std::string>& texts, const M
 
 Engine::Impl::Impl(const ModelConfig& c) : cfg(c), model(c) {}
 
+Status Engine::Impl::set_refine_reads(const std::string& r) {
+  ModelConfig c = cfg;
+  c.refine_reads = r;
+  if (Status st = c.finalize(); !st) return st;
+  cfg = c;
+  model->set_refine_reads(r);
+  return Status::ok();
+}
+
 Result<FrameBatch> Engine::Impl::frame_input(const SensorFrame& f) const {
   return make_frame_batch({&f}, cfg);
 }
@@ -554,11 +595,21 @@ PlanBatch Engine::Impl::critic_step(const Tensor& ctx, const PlanBatch& a0, cons
     pending.clear();
     if (steps) ++*steps;
     const int64_t n = x.size(1);
-    if (s.kv_cache) return m.backbone(w, x, &cache, n > 1 ? causal_mask(n, cache.len) : Tensor());
+    // The refinement queries (the last na rows of the final call) see the text up to
+    // refine_visible_text only (ModelConfig::refine_reads).
+    auto hide_text = [&](Tensor mask) {
+      if (!final) return mask;
+      const int64_t P = prefix.size(1), vis = refine_visible_text(ids, cfg);
+      const int64_t len = static_cast<int64_t>(ids.size()), rows = mask.size(0);
+      if (vis < len)
+        mask.narrow(0, rows - na, na).narrow(1, P + vis, len - vis).fill_(-std::numeric_limits<float>::infinity());
+      return mask;
+    };
+    if (s.kv_cache) return m.backbone(w, x, &cache, n > 1 ? hide_text(causal_mask(n, cache.len)) : Tensor());
     seq.push_back(x);
     Tensor all = torch::cat(seq, 1);
     const int64_t total = all.size(1);
-    return m.backbone(w, all, nullptr, causal_mask(total)).narrow(1, total - n, n);
+    return m.backbone(w, all, nullptr, hide_text(causal_mask(total))).narrow(1, total - n, n);
   };
   static const int true_id = Tokenizer::get().id("True");
   auto decide = [&](const std::vector<int>* allowed) {

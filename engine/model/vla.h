@@ -123,6 +123,8 @@ class CriticVLAImpl : public torch::nn::Module {
  public:
   explicit CriticVLAImpl(const ModelConfig& c);
   const ModelConfig& config() const { return cfg_; }
+  // The one config field that changes no weight shape (Engine::Impl::set_refine_reads).
+  void set_refine_reads(const std::string& r) { cfg_.refine_reads = r; }
 
   // Visual + state tokens [B, Nv + Ns, d] (Stage-1 encoders).
   Tensor encode_context(const FrameBatch& in);
@@ -155,6 +157,10 @@ TORCH_MODULE(CriticVLA);
 // Causal additive mask [n, past + n]: query i sees keys 0 .. past + i.
 Tensor causal_mask(int64_t n, int64_t past = 0);
 
+// How many text positions (ids: BOS .. EOS) the refinement queries see: all of them, or with
+// refine_reads = "decisions" those before the first digit.
+int64_t refine_visible_text(const std::vector<int>& ids, const ModelConfig& c);
+
 // Losses of the paper: SmoothL1 on route and speed, cross-entropy on the critique tokens.
 Losses stage1_loss(const PlanBatch& pred, const PlanBatch& gt, const LossWeights& w = {});
 Losses critic_loss(const CriticForward& out, const TextBatch* text, const PlanBatch& gt,
@@ -181,6 +187,9 @@ struct Engine::Impl {
   explicit Impl(const ModelConfig& c);
   ModelConfig cfg;
   CriticVLA model;
+  // Switches ModelConfig::refine_reads of a loaded model (a Stage-2 training option); error for a
+  // value other than all / decisions.
+  Status set_refine_reads(const std::string& r);
   // One critic step on a single frame's context: A0 -> (critique, A1).
   PlanBatch critic_step(const Tensor& ctx, const PlanBatch& a0, const EngineSettings& s,
                         std::string* critique, bool* well_formed, int* steps, int* tokens,

@@ -96,6 +96,7 @@ nlohmann::json result_options(const TrainOptions& o) {
     j["init"] = o.init;
     if (o.implicit_critic) j["critic"] = "implicit";  // absent: language (runs before this option resume)
     if (o.gen_critique_share > 0) j["gen_critique_share"] = o.gen_critique_share;  // absent: 0
+    if (!o.refine_reads.empty()) j["refine_reads"] = o.refine_reads;  // absent: the init's
   }
   return j;
 }
@@ -467,6 +468,10 @@ Status check_options(const TrainOptions& o) {
     return Status::error("--gen-critique-share must be in [0, 1]");
   if (o.gen_critique_share > 0 && (o.stage != Stage::Stage2 || o.implicit_critic))
     return Status::error("--gen-critique-share needs stage2 with the language critic");
+  if (!o.refine_reads.empty() && (o.stage != Stage::Stage2 || o.implicit_critic))
+    return Status::error("--refine-reads needs stage2 with the language critic");
+  if (!o.refine_reads.empty() && o.refine_reads != "all" && o.refine_reads != "decisions")
+    return Status::error("--refine-reads: expected all or decisions, got '" + o.refine_reads + "'");
   if (o.stage == Stage::Stage2 && o.init.empty()) return Status::error("stage2: --init STAGE1_CKPT is required");
   if (o.stage == Stage::Stage2 && !o.config.empty())
     return Status::error("stage2: --config is not allowed (the architecture comes from --init)");
@@ -539,6 +544,8 @@ Result<TrainSummary> run_training(const TrainOptions& o, const SampleSource& dat
     model::CheckpointMeta im;
     made = Engine::load(o.init, nullptr, &im);
     if (made) init_info = {{"path", o.init}, {"stage", im.stage}, {"manifest", im.manifest}, {"metrics", im.metrics}};
+    if (made && !o.refine_reads.empty())
+      if (Status st = made->impl().set_refine_reads(o.refine_reads); !st) return Status::error("--refine-reads: " + st.message());
   }
   if (!made) return Status::error((o.stage == Stage::Stage2 ? "--init: " : "") + made.message());
 

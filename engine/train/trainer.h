@@ -74,6 +74,10 @@ struct TrainOptions {
   // annotator's; the language loss always targets the annotator's. At inference the refinement
   // reads generated critiques, so this exposes it to the critic's own mistakes. 0: off (the paper).
   double gen_critique_share = 0.0;
+  // Stage-2, language critic: ModelConfig::refine_reads of the trained critic ("all" | "decisions";
+  // "" keeps the --init checkpoint's). "decisions": the refinement reads the critique only up to
+  // its first number, so it cannot learn to copy the annotator's (expert-derived) numbers.
+  std::string refine_reads;
   std::string out_dir;         // checkpoints, log, state
   std::string init;            // Stage-2: the Stage-1 checkpoint to start from (required)
   std::vector<std::string> config;  // Stage-1: ModelConfig overrides "key=value"

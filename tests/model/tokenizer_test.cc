@@ -176,6 +176,23 @@ TEST(ModelConfig, JsonRoundTripSetAndDiff) {
   EXPECT_NE(ModelConfig::from_json(j).message().find("missing key 'n_heads'"), std::string::npos);
 }
 
+TEST(ModelConfig, RefineReadsIsOptionalInTheJsonAndChecked) {
+  ModelConfig c;
+  ASSERT_TRUE(c.finalize());
+  EXPECT_EQ(c.refine_reads, "all");
+  EXPECT_FALSE(c.to_json().contains("refine_reads"));  // the paper's layout: older builds read it
+  ModelConfig d = c;
+  ASSERT_TRUE(d.set("refine_reads", "decisions"));
+  EXPECT_EQ(d.to_json()["refine_reads"], "decisions");
+  auto back = ModelConfig::from_json(d.to_json());
+  ASSERT_TRUE(back) << back.message();
+  EXPECT_EQ(back->refine_reads, "decisions");
+  EXPECT_EQ(d.diff(c), "refine_reads decisions vs all");
+  EXPECT_EQ(c.diff(d), "refine_reads all vs decisions");
+  ASSERT_TRUE(d.set("refine_reads", "numbers"));  // set() takes any string; finalize() checks it
+  EXPECT_NE(d.finalize().message().find("refine_reads must be all or decisions, not 'numbers'"), std::string::npos);
+}
+
 TEST(ModelConfig, FinalizeRejectsBadCombinations) {
   ModelConfig c;
   c.route_queries = 3;

@@ -237,7 +237,11 @@ TEST(Model, RiskMarginFlagsARiskOnlyWhenTrueLeadsByMoreThanIt) {
 }
 
 TEST(Model, CachedDecodingEqualsUncachedAndTeacherForcing) {
-  auto e = Engine::create(small_config(), 2);
+ for (const char* reads : {"all", "decisions"}) {
+  SCOPED_TRACE(reads);
+  ModelConfig cfg = small_config();
+  cfg.refine_reads = reads;
+  auto e = Engine::create(cfg, 2);
   ASSERT_TRUE(e);
   randomize_lora(*e, 0.2);
   {  // A non-trivial language head and refinement so decisions and deltas vary.
@@ -287,8 +291,67 @@ TEST(Model, CachedDecodingEqualsUncachedAndTeacherForcing) {
         EXPECT_LT((row - tc.logits[i]).abs().max().item<float>(), 1e-4f) << i;
       }
       EXPECT_LT((tf.refined.route - rc.route).abs().max().item<float>(), 1e-4f);
+      EXPECT_LT((tf.refined.speed - rc.speed).abs().max().item<float>(), 1e-4f);
     }
   }
+ }
+}
+
+TEST(Model, RefineReadsDecisionsHidesTheCritiqueFromItsFirstNumberOn) {
+  std::string base = "risk: collision=True speed=True direction=False pedestrian=False stop_sign=False "
+                     "traffic_light=False\naction: reduce speed from 7.4 m/s to 3.5 m/s; maintain direction";
+  std::string other_numbers = "risk: collision=True speed=True direction=False pedestrian=False stop_sign=False "
+                              "traffic_light=False\naction: reduce speed from 9.1 m/s to 0.2 m/s; adjust direction to the left";
+  std::string other_risk = "risk: collision=False speed=True direction=False pedestrian=False stop_sign=False "
+                           "traffic_light=False\naction: reduce speed from 7.4 m/s to 3.5 m/s; maintain direction";
+  std::string other_action = "risk: collision=True speed=True direction=False pedestrian=False stop_sign=False "
+                             "traffic_light=False\naction: increase speed from 7.4 m/s to 3.5 m/s; maintain direction";
+  for (const char* reads : {"all", "decisions"}) {
+    SCOPED_TRACE(reads);
+    ModelConfig cfg = small_config();
+    cfg.refine_reads = reads;
+    auto e = Engine::create(cfg, 4);
+    ASSERT_TRUE(e);
+    randomize_lora(*e, 0.2);
+    torch::NoGradGuard ng;
+    auto& m = *e->impl().model;
+    m.critic_->route_delta->layers.back()->weight.normal_(0.0, 0.1);
+    m.critic_->speed_delta->layers.back()->weight.normal_(0.0, 0.1);
+    SensorFrame f = make_frame(5);
+    auto in = make_frame_batch({&f}, e->config());
+    ASSERT_TRUE(in);
+    Tensor ctx = m.encode_context(*in);
+    PlanBatch a0 = m.stage1(ctx);
+    auto refined = [&](const std::string& text) {
+      auto tb = make_text_batch({text}, e->config());
+      EXPECT_TRUE(tb) << tb.message();
+      return m.critic(ctx, a0, &*tb, CriticMode::Language).refined;
+    };
+    auto diff = [](const PlanBatch& a, const PlanBatch& b) {
+      return std::max((a.route - b.route).abs().max().item<float>(), (a.speed - b.speed).abs().max().item<float>());
+    };
+    PlanBatch r = refined(base);
+    if (std::string(reads) == "decisions") {
+      // Numbers and all after them: unseen (to rounding: the texts differ in length, so the
+      // matrix products do too).
+      EXPECT_LT(diff(r, refined(other_numbers)), 1e-6f);
+    } else {
+      EXPECT_GT(diff(r, refined(other_numbers)), 1e-4f);
+    }
+    EXPECT_GT(diff(r, refined(other_risk)), 1e-4f);    // a risk decision: seen
+    EXPECT_GT(diff(r, refined(other_action)), 1e-4f);  // reduce vs increase: seen
+  }
+  std::vector<int> ids = {Tokenizer::kBos};
+  auto enc = Tokenizer::get().encode(base);
+  ASSERT_TRUE(enc);
+  ids.insert(ids.end(), enc->begin(), enc->end());
+  ids.push_back(Tokenizer::kEos);
+  ModelConfig dc = small_config();
+  dc.refine_reads = "decisions";
+  const int64_t vis = refine_visible_text(ids, dc);
+  EXPECT_EQ(Tokenizer::get().piece(ids[static_cast<size_t>(vis) - 1]), " reduce speed from ");
+  EXPECT_EQ(Tokenizer::get().piece(ids[static_cast<size_t>(vis)]), "7");
+  EXPECT_EQ(refine_visible_text(ids, small_config()), static_cast<int64_t>(ids.size()));
 }
 
 TEST(Model, PaddingInABatchChangesNothing) {

@@ -122,6 +122,29 @@ TEST(TrainCli, Stage1TrainsResumesAndEvalPrintsAllSections) {
                            "/last.ckpt --set agent.checkpoint_epoch=1");
   EXPECT_EQ(not_dir.code, 2);
   EXPECT_NE(not_dir.err.find("is not a folder"), std::string::npos) << not_dir.err;
+  // --refine-reads decisions: recorded in the critic's config (the checkpoint header), which the
+  // agent then drives with; a bad value or the implicit critic: exit 2, one line.
+  CliRun sd = run_cli("train stage2 --data synthetic:36 --init " + dir + "/last.ckpt --out " + dir +
+                      "/s2d --epochs 1 --batch 8 --mix base --refine-reads decisions");
+  ASSERT_EQ(sd.code, 0) << sd.err;
+  {
+    std::ifstream f(dir + "/s2d/last.ckpt");
+    std::string magic, header;
+    std::getline(f, magic);
+    std::getline(f, header);
+    EXPECT_EQ(nlohmann::json::parse(header)["config"].value("refine_reads", std::string()), "decisions");
+  }
+  CliRun dd = run_cli("route run --suite smoke --route 0 --agent criticvla --seed 1 --set agent.model=" + dir +
+                      "/s2d/last.ckpt --set agent.plan_every=4 --set sim.max_ticks=40 --json");
+  EXPECT_EQ(dd.code, 0) << dd.err;
+  CliRun bad_reads = run_cli("train stage2 --data synthetic:36 --init " + dir + "/last.ckpt --out " + dir +
+                             "/s2x --refine-reads numbers");
+  EXPECT_EQ(bad_reads.code, 2);
+  EXPECT_EQ(bad_reads.err, "criticvla: --refine-reads: expected all or decisions, got 'numbers'\n");
+  CliRun implicit_reads = run_cli("train stage2 --data synthetic:36 --init " + dir + "/last.ckpt --out " + dir +
+                                  "/s2x --critic implicit --refine-reads decisions");
+  EXPECT_EQ(implicit_reads.code, 2);
+  EXPECT_EQ(implicit_reads.err, "criticvla: --refine-reads needs stage2 with the language critic\n");
   // The implicit critic: trained without language, run only implicitly (and the language critic
   // only with language).
   CliRun im = run_cli("train stage2 --data synthetic:36 --init " + dir + "/last.ckpt --out " + dir +
