@@ -33,6 +33,7 @@ nlohmann::json OpenLoopReport::to_json() const {
     if (critic) {
       j["input"] = {{"route_l2", e.input.route}, {"speed_l2", e.input.speed}};
       j["refined"] = {{"route_l2", e.refined.route}, {"speed_l2", e.refined.speed}};
+      if (!implicit) j["refined_with_annotator_critique"] = {{"route_l2", e.oracle.route}, {"speed_l2", e.oracle.speed}};
     }
     kinds_j[kKindNames[k]] = j;
   }
@@ -61,10 +62,11 @@ std::string OpenLoopReport::to_text() const {
                               model_path, model_stage, data, split, samples, routes, seconds);
   s += "waypoint L2 error vs the expert (m, mean over points and samples; baseline = straight ahead at the "
        "current speed):\n";
+  const bool oracle = critic && !implicit;
   if (critic)
-    s += fmt::format("  {:<5} {:>7}  {:>13} {:>7}  {:>13} {:>7}  {:>13} {:>7}  {:>14} {:>7}\n", "kind", "samples",
+    s += fmt::format("  {:<5} {:>7}  {:>13} {:>7}  {:>13} {:>7}  {:>13} {:>7}  {:>14} {:>7}{}\n", "kind", "samples",
                      "stage1 A0 route", "speed", "input A0 route", "speed", "refined route", "speed", "baseline route",
-                     "speed");
+                     "speed", oracle ? "  annotator-critique A1 route   speed" : "");
   else
     s += fmt::format("  {:<5} {:>7}  {:>15} {:>7}  {:>14} {:>7}\n", "kind", "samples", "stage1 A0 route", "speed",
                      "baseline route", "speed");
@@ -75,9 +77,10 @@ std::string OpenLoopReport::to_text() const {
       continue;
     }
     if (critic)
-      s += fmt::format("  {:<5} {:>7}  {:>15.3f} {:>7.3f}  {:>14.3f} {:>7.3f}  {:>13.3f} {:>7.3f}  {:>14.3f} {:>7.3f}\n",
+      s += fmt::format("  {:<5} {:>7}  {:>15.3f} {:>7.3f}  {:>14.3f} {:>7.3f}  {:>13.3f} {:>7.3f}  {:>14.3f} {:>7.3f}{}\n",
                        kKindNames[k], e.n, e.stage1.route, e.stage1.speed, e.input.route, e.input.speed,
-                       e.refined.route, e.refined.speed, e.baseline.route, e.baseline.speed);
+                       e.refined.route, e.refined.speed, e.baseline.route, e.baseline.speed,
+                       oracle ? fmt::format("  {:>26.3f} {:>7.3f}", e.oracle.route, e.oracle.speed) : "");
     else
       s += fmt::format("  {:<5} {:>7}  {:>15.3f} {:>7.3f}  {:>14.3f} {:>7.3f}\n", kKindNames[k], e.n, e.stage1.route,
                        e.stage1.speed, e.baseline.route, e.baseline.speed);
@@ -115,7 +118,7 @@ Result<OpenLoopReport> evaluate_open_loop(model::Engine& engine, const criticdri
   s.mode = rep.implicit ? model::CriticMode::Implicit : model::CriticMode::Language;
   auto& impl = engine.impl();
   auto& m = *impl.model;
-  std::array<std::array<double, 8>, 4> acc{};  // per kind: stage1, input, refined, baseline (route, speed)
+  std::array<std::array<double, 10>, 4> acc{};  // per kind: stage1, input, refined, baseline, oracle (route, speed)
   std::set<std::string> routes;
   criticdrive::TrainSample smp;
   try {
@@ -137,8 +140,8 @@ Result<OpenLoopReport> evaluate_open_loop(model::Engine& engine, const criticdri
       for (int p = 0; p < kRoutePoints; ++p) base.route[static_cast<size_t>(p)] = Vec2(p + 1.0, 0.0);
       for (int p = 0; p < kSpeedPoints; ++p) base.speed[static_cast<size_t>(p)] = Vec2(smp.speed * 0.25 * (p + 1), 0.0);
       PlanBatch bb = model::make_plan_batch({base});
-      double v[8] = {mean_l2(a0.route, gt.route), mean_l2(a0.speed, gt.speed), 0, 0, 0, 0,
-                     mean_l2(bb.route, gt.route), mean_l2(bb.speed, gt.speed)};
+      double v[10] = {mean_l2(a0.route, gt.route), mean_l2(a0.speed, gt.speed), 0, 0, 0, 0,
+                      mean_l2(bb.route, gt.route), mean_l2(bb.speed, gt.speed), 0, 0};
       if (critic) {
         std::string text;
         bool wf = false;
@@ -153,6 +156,10 @@ Result<OpenLoopReport> evaluate_open_loop(model::Engine& engine, const criticdri
           if (!truth)
             return Status::error(fmt::format("sample {} ({} step {}): the annotator's {}", i, smp.route_key, smp.step,
                                              truth.message()));
+          auto tb = model::make_text_batch({smp.critique}, engine.config());
+          if (!tb) return Status::error(fmt::format("sample {} ({}): {}", i, smp.route_key, tb.message()));
+          PlanBatch ao = m.critic(ctx, rough, &*tb, model::CriticMode::Language).refined;
+          v[8] = mean_l2(ao.route, gt.route), v[9] = mean_l2(ao.speed, gt.speed);
           if (auto gen = parse_critique(text)) {
             ++rep.parsed;
             for (size_t r = 0; r < 6; ++r) {
@@ -165,7 +172,7 @@ Result<OpenLoopReport> evaluate_open_loop(model::Engine& engine, const criticdri
       }
       for (int k : {static_cast<int>(smp.kind), 3}) {
         rep.kinds[static_cast<size_t>(k)].n += 1;
-        for (int j = 0; j < 8; ++j) acc[static_cast<size_t>(k)][static_cast<size_t>(j)] += v[j];
+        for (int j = 0; j < 10; ++j) acc[static_cast<size_t>(k)][static_cast<size_t>(j)] += v[j];
       }
     }
   } catch (const std::exception& e) {
@@ -180,6 +187,7 @@ Result<OpenLoopReport> evaluate_open_loop(model::Engine& engine, const criticdri
     e.input = {acc[k][2] / n, acc[k][3] / n};
     e.refined = {acc[k][4] / n, acc[k][5] / n};
     e.baseline = {acc[k][6] / n, acc[k][7] / n};
+    e.oracle = {acc[k][8] / n, acc[k][9] / n};
   }
   rep.samples = static_cast<int64_t>(indices.size());
   rep.routes = static_cast<int64_t>(routes.size());

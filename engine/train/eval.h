@@ -6,6 +6,9 @@
 //   input    the sample's A0 vs A* (what the critic was given; 0 for GT samples);
 //   refined  one critic step (language mode, greedy, constrained unless settings say otherwise)
 //            from the sample's A0 vs A*;
+//   oracle   (language critic only) the refinement reading the annotator's critique instead of
+//            its own (teacher-forced, as in training) vs A*: what a perfect critique would give,
+//            so refined - oracle is the cost of the critic's own mistakes;
 //   baseline a plan that needs no model: straight ahead (route points at 1..20 m) at the current
 //            speed (speed points at v * 0.25 k) vs A*, for scale.
 // Errors are L2 distances in metres averaged over the 20 route / 10 speed points, then over the
@@ -35,7 +38,7 @@ struct L2Error {
 
 struct KindEval {
   int64_t n = 0;
-  L2Error stage1, input, refined, baseline;
+  L2Error stage1, input, refined, baseline, oracle;
 };
 
 struct RiskCounts {

@@ -269,7 +269,12 @@ TEST(Trainer, TinyOverfitStage1ThenStage2LeavesStage1Alone) {
   EXPECT_EQ(rep->kinds[3].n, 24);
   EXPECT_EQ(rep->kinds[0].input.route, 0.0);  // GT: A0 = A*
   EXPECT_LT(rep->kinds[3].refined.route, rep->kinds[3].input.route);
+  // The refinement reading the annotator's critique (what it was trained on): also measured.
+  EXPECT_NE(text.find("annotator-critique A1 route"), std::string::npos);
+  EXPECT_GT(rep->kinds[3].oracle.route, 0.0);
+  EXPECT_LT(rep->kinds[3].oracle.route, rep->kinds[3].input.route);
   auto j = rep->to_json();
+  EXPECT_TRUE(j["waypoint_l2"]["mgs"].contains("refined_with_annotator_critique"));
   EXPECT_TRUE(j["risks"].contains("stop_sign"));
   EXPECT_EQ(j["critiques"]["generated"], 24);
   fs::remove_all(d1), fs::remove_all(d2), fs::remove_all(o3.out_dir);
