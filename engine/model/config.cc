@@ -28,6 +28,14 @@ void get(const nlohmann::json& j, const char* key, T& out, std::string& err) {
 
 std::string value_text(const nlohmann::json& v) { return v.is_string() ? v.get<std::string>() : v.dump(); }
 
+// Every field, the optional ones too (to_json leaves those out at their defaults): what set(),
+// the unknown-key check and diff() go by.
+nlohmann::json every_field(const ModelConfig& c) {
+  nlohmann::json j = c.to_json();
+  j["refine_reads"] = c.refine_reads;
+  return j;
+}
+
 }  // namespace
 
 int ModelConfig::vis_h() const {
@@ -122,16 +130,14 @@ Result<ModelConfig> ModelConfig::from_json(const nlohmann::json& j) {
   get(j, "tokenizer", c.tokenizer, err);
   if (j.contains("refine_reads")) get(j, "refine_reads", c.refine_reads, err);  // absent before it existed
   if (!err.empty()) return Status::error(err);
-  auto known = c.to_json();
-  known["refine_reads"] = c.refine_reads;
+  auto known = every_field(c);
   for (auto it = j.begin(); it != j.end(); ++it)
     if (!known.contains(it.key())) return Status::error("model config: unknown key '" + it.key() + "'");
   return c;
 }
 
 Status ModelConfig::set(const std::string& key, const std::string& value) {
-  auto j = to_json();
-  j["refine_reads"] = refine_reads;
+  auto j = every_field(*this);
   if (!j.contains(key)) return Status::error("model config: unknown key '" + key + "'");
   auto& slot = j[key];
   try {
@@ -161,8 +167,7 @@ Status ModelConfig::set(const std::string& key, const std::string& value) {
 }
 
 std::string ModelConfig::diff(const ModelConfig& other) const {
-  auto a = to_json(), b = other.to_json();
-  a["refine_reads"] = refine_reads, b["refine_reads"] = other.refine_reads;
+  auto a = every_field(*this), b = every_field(other);
   for (auto it = a.begin(); it != a.end(); ++it)
     if (*it != b[it.key()]) return it.key() + " " + value_text(*it) + " vs " + value_text(b[it.key()]);
   return "";
