@@ -20,7 +20,7 @@ void add_eval_commands(CLI::App& app) {
   auto* ev = app.add_subcommand("eval", "Evaluate checkpoints");
   ev->require_subcommand(1);
   struct Opts {
-    std::string data, model, split = "val", decode = "constrained", gate = "off", route_keys;
+    std::string data, model, split = "val", decode = "constrained", gate = "off", speed_merge = "refined", route_keys;
     int64_t max_samples = 0;
     double risk_margin = 0.0;
     double val_fraction = -1;
@@ -37,6 +37,8 @@ void add_eval_commands(CLI::App& app) {
       ->check(CLI::Range(int64_t{0}, int64_t{1} << 40));
   ol->add_option("--decode", o->decode, "Critique decoding: constrained (default) or free");
   ol->add_option("--gate", o->gate, "off (default) or risk: keep A0 when the critique flags no risk");
+  ol->add_option("--speed-merge", o->speed_merge,
+                 "refined (default) or slower: keep the input's speed points where the refined ones are faster");
   ol->add_option("--risk-margin", o->risk_margin, "A risk is flagged only when True's logit exceeds False's by this (default 0)")
       ->check(CLI::Range(0.0, 100.0));
   ol->add_option("--val-fraction", o->val_fraction, "Override the checkpoint's split fraction")->check(CLI::Range(0.0, 0.95));
@@ -49,8 +51,11 @@ void add_eval_commands(CLI::App& app) {
     if (o->split != "val" && o->split != "train" && o->split != "all")
       return fail(kExitBadInput, "--split: expected val, train or all, got '" + o->split + "'");
     auto settings = model::EngineSettings::from_map(
-        {{"decode", o->decode}, {"gate", o->gate}, {"risk_margin", fmt::format("{}", o->risk_margin)}});
-    if (!settings) return fail(kExitBadInput, "--decode/--gate: " + settings.message());
+        {{"decode", o->decode},
+                                                    {"gate", o->gate},
+                                                    {"speed_merge", o->speed_merge},
+                                                    {"risk_margin", fmt::format("{}", o->risk_margin)}});
+    if (!settings) return fail(kExitBadInput, "--decode/--gate/--speed-merge: " + settings.message());
     std::error_code ec;
     if (!std::filesystem::is_regular_file(o->model, ec)) return fail(kExitBadInput, "--model " + o->model + ": no such file");
     model::CheckpointMeta meta;

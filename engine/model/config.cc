@@ -257,6 +257,10 @@ Result<EngineSettings> EngineSettings::from_map(const std::map<std::string, std:
         if (v == "off") s.gate_on_risk = false;
         else if (v == "risk") s.gate_on_risk = true;
         else return bad(k, v, "off or risk");
+      } else if (k == "speed_merge") {
+        if (v == "refined") s.slower_speed_only = false;
+        else if (v == "slower") s.slower_speed_only = true;
+        else return bad(k, v, "refined or slower");
       } else if (k == "risk_margin") {
         s.risk_margin = std::stod(v, &used);
         if (used != v.size() || !(s.risk_margin >= 0) || !std::isfinite(s.risk_margin))

@@ -93,10 +93,16 @@ struct EngineSettings {
   // Calibration of the six risk decisions: "True" is chosen only when its logit exceeds "False"'s
   // by this margin (0: plain greedy). A margin makes the critic flag a risk only when it is sure.
   double risk_margin = 0.0;
+  // The critic may slow the plan down, never speed it up: after each refinement step the refined
+  // speed points are kept only when their desired speed (the controller's, plan_desired_speed) is
+  // at most the step's input's; otherwise the input's speed points are kept (the refined route is
+  // kept either way). Off by default (the paper drives the refined plan as it is). Why: in closed
+  // loop the critic's worst mistakes are un-braking Stage-1's brakes for a pedestrian or a car.
+  bool slower_speed_only = false;
 
   // From agent/campaign settings: mode=stage1|critic|implicit, steps=K (0: Stage-1 only), noise=SIGMA,
   // noise_seed=N, decode=constrained|free, kv_cache=true|false, max_text=N, gate=off|risk,
-  // risk_margin=M. Unknown keys are
+  // risk_margin=M, speed_merge=refined|slower. Unknown keys are
   // left alone (the agent has its own); bad values -> one-line error.
   static Result<EngineSettings> from_map(const std::map<std::string, std::string>& kv);
 };

@@ -49,13 +49,14 @@ class ModelAgent : public Agent {
   Status setup(const AgentContext& ctx) override {
     const std::string me = name();
     static const char* known[] = {"model",      "mode",  "steps", "noise",      "noise_seed",      "decode", "kv_cache",
-                                  "max_text",   "gate",  "risk_margin",  "plan_every", "creep", "speed", "checkpoint",
-                                  "checkpoint_epoch"};
+                                  "max_text",   "gate",  "risk_margin",  "speed_merge", "plan_every", "creep", "speed",
+                                  "checkpoint", "checkpoint_epoch"};
     std::map<std::string, std::string> engine_keys;
     for (const auto& [k, v] : ctx.settings) {
       if (std::find_if(std::begin(known), std::end(known), [&](const char* n) { return k == n; }) == std::end(known))
         return Status::error(fmt::format("{}: unknown setting agent.{} (known: model, mode, steps, noise, noise_seed, "
-                                         "decode, kv_cache, max_text, gate, risk_margin, plan_every, creep, speed, checkpoint, "
+                                         "decode, kv_cache, max_text, gate, risk_margin, speed_merge, plan_every, creep, speed, "
+                                         "checkpoint, "
                                          "checkpoint_epoch)", me, k));
       if (k != "model" && k != "checkpoint" && k != "checkpoint_epoch" && k != "plan_every" && k != "creep" &&
           k != "speed")

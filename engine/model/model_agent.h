@@ -23,6 +23,10 @@
 //   decode      constrained | free (default constrained)
 //   kv_cache    true | false (default true)
 //   max_text    cap on critique tokens (default: the model's)
+//   gate        off | risk: A1 = A0 when the critique flags no risk (default off)
+//   risk_margin logit margin a risk's True needs over False (default 0)
+//   speed_merge refined | slower: with slower the critic may slow the plan, never speed it up
+//               (EngineSettings::slower_speed_only; default refined, the paper's)
 //   plan_every  run the engine every N agent steps, 1..20 (default 2)
 //   creep       on | off: the controller's deadlock creep (default on)
 //   speed       cap on the driven speed, m/s (default none): speed points scaled towards the ego

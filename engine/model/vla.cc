@@ -16,6 +16,7 @@
 
 #include "core/hash.h"
 #include "core/version.h"
+#include "engine/controller.h"
 
 namespace cvla::model {
 
@@ -479,6 +480,16 @@ Plan plan_from(const PlanBatch& b, int64_t index) {
   return p;
 }
 
+PlanBatch keep_slower_speed(const PlanBatch& input, PlanBatch refined) {
+  // The controller's desired speed up to its constant gap: |W[to] - W[from]|.
+  auto desired = [](const Tensor& speed) {
+    return (speed.select(1, ctrl::kDesiredTo) - speed.select(1, ctrl::kDesiredFrom)).norm(2, -1);  // [B]
+  };
+  Tensor faster = (desired(refined.speed) > desired(input.speed)).view({-1, 1, 1});
+  refined.speed = torch::where(faster, input.speed, refined.speed);
+  return refined;
+}
+
 Result<TextBatch> make_text_batch(const std::vector<std::string>& texts, const ModelConfig& c) {
   const auto& tk = Tokenizer::get();
   std::vector<std::vector<int>> enc;
@@ -557,6 +568,7 @@ PlanBatch Engine::Impl::critic_step(const Tensor& ctx, const PlanBatch& a0, cons
   const int64_t na = kRoutePoints + kSpeedPoints;
   const auto& w = merged_weights();
   Tensor queries = m.critic_->refine_queries.unsqueeze(0);
+  auto finish = [&](PlanBatch a1) { return s.slower_speed_only ? keep_slower_speed(a0, std::move(a1)) : a1; };
   if (s.mode == CriticMode::Implicit) {
     Tensor x = torch::cat({ctx, m.critic_->tok_emb.narrow(0, Tokenizer::kImplicitPrompt, 1).unsqueeze(0),
                            m.a0_tokens(a0), queries},
@@ -566,7 +578,7 @@ PlanBatch Engine::Impl::critic_step(const Tensor& ctx, const PlanBatch& a0, cons
     if (critique) *critique = "";
     if (well_formed) *well_formed = true;
     if (steps) ++*steps;
-    return m.refine_from(m.final_norm(h.narrow(1, T - na, na)), a0);
+    return finish(m.refine_from(m.final_norm(h.narrow(1, T - na, na)), a0));
   }
   const int max_text = s.max_text_tokens > 0 ? std::min(s.max_text_tokens, cfg.max_text_tokens) : cfg.max_text_tokens;
   const int vocab = cfg.vocab_size;
@@ -676,7 +688,7 @@ PlanBatch Engine::Impl::critic_step(const Tensor& ctx, const PlanBatch& a0, cons
   if (critique) *critique = std::move(text);
   if (keep_a0) return a0;
   Tensor h = run(true);
-  return m.refine_from(m.final_norm(h.narrow(1, h.size(1) - na, na)), a0);
+  return finish(m.refine_from(m.final_norm(h.narrow(1, h.size(1) - na, na)), a0));
 }
 
 Engine::Engine(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}

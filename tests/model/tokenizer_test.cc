@@ -247,6 +247,12 @@ TEST(EngineSettings, FromMap) {
   auto bad_gate = EngineSettings::from_map({{"gate", "sometimes"}});
   ASSERT_FALSE(bad_gate);
   EXPECT_NE(bad_gate.message().find("gate=sometimes"), std::string::npos);
+  EXPECT_FALSE(EngineSettings{}.slower_speed_only);
+  EXPECT_TRUE(EngineSettings::from_map({{"speed_merge", "slower"}})->slower_speed_only);
+  EXPECT_FALSE(EngineSettings::from_map({{"speed_merge", "refined"}})->slower_speed_only);
+  auto bad_merge = EngineSettings::from_map({{"speed_merge", "faster"}});
+  ASSERT_FALSE(bad_merge);
+  EXPECT_NE(bad_merge.message().find("speed_merge=faster"), std::string::npos);
 }
 
 }  // namespace

@@ -8,6 +8,7 @@
 
 #include <time.h>
 
+#include "engine/controller.h"
 #include "engine/model/engine.h"
 #include "engine/model/tokenizer.h"
 #include "engine/model/vla.h"
@@ -204,6 +205,68 @@ TEST(Model, RiskGateKeepsA0OnlyWhenNoRiskIsFlagged) {
     if (flag) EXPECT_TRUE(plans_equal(g->refined[0], a->refined[0]));
     else EXPECT_TRUE(plans_equal(g->refined[0], g->rough));
   }
+}
+
+// speed_merge=slower, the rule: per row, the refined speed points are kept when their desired
+// speed is at most the input's (equal included), the input's otherwise; the route is always A1's.
+TEST(Model, KeepSlowerSpeedKeepsTheInputsSpeedPointsOnlyWhereTheRefinedAreFaster) {
+  auto straight = [](double v, double lateral) {  // constant speed v along x, route offset sideways
+    Plan p;
+    for (int i = 0; i < kRoutePoints; ++i) p.route[static_cast<size_t>(i)] = Vec2(i + 1.0, lateral);
+    for (int i = 0; i < kSpeedPoints; ++i) p.speed[static_cast<size_t>(i)] = Vec2(v * 0.25 * (i + 1), 0.0);
+    return p;
+  };
+  // Rows: refined faster (6 > 5), slower (4 < 5), equal (5 = 5; the 5 m/s profile is exact in float).
+  PlanBatch in = make_plan_batch({straight(5, 0), straight(5, 0), straight(5, 0)});
+  PlanBatch a1 = make_plan_batch({straight(6, 1), straight(4, 1), straight(5, 1)});
+  PlanBatch out = keep_slower_speed(in, a1);
+  const double want[] = {5, 4, 5};
+  for (int64_t b = 0; b < 3; ++b) {
+    Plan p = plan_from(out, b), r = plan_from(a1, b);
+    EXPECT_NEAR(plan_desired_speed(p), want[b], 1e-5) << b;
+    EXPECT_TRUE(p.route == r.route) << b;  // the refined route either way
+  }
+  // Only the two endpoints of the desired speed decide: a refined plan slower there but faster
+  // later is kept whole.
+  Plan late = straight(4, 1);
+  late.speed[9] = Vec2(20.0, 0.0);
+  PlanBatch kept = keep_slower_speed(make_plan_batch({straight(5, 0)}), make_plan_batch({late}));
+  EXPECT_NEAR(plan_from(kept, 0).speed[9].x(), 20.0, 1e-5);
+}
+
+// speed_merge=slower in the engine: the driven plan is never faster than Stage-1's, and where
+// the refined plan is slower it is exactly the plain refinement.
+TEST(Model, SlowerSpeedOnlyNeverDrivesFasterThanStageOne) {
+  auto e = Engine::create(small_config(), 5);
+  ASSERT_TRUE(e);
+  randomize_lora(*e);
+  {  // the DeltaAdaptors start at zero (A1 = A0); give them weights so refinement moves the plan
+    torch::NoGradGuard ng;
+    for (auto* mlp : {&e->impl().model->critic_->route_delta, &e->impl().model->critic_->speed_delta})
+      for (auto& p : (*mlp)->parameters()) p.normal_(0.0, 0.1);
+  }
+  EngineSettings plain, slower;
+  slower.slower_speed_only = true;
+  int faster = 0, not_faster = 0;
+  for (int step = 0; step < 8; ++step) {
+    if (step == 4) {  // the opposite speed deltas: refinement that slows the plan down
+      torch::NoGradGuard ng;
+      auto& last = e->impl().model->critic_->speed_delta->layers.back();
+      last->weight.neg_();
+      last->bias.neg_();
+    }
+    SensorFrame f = make_frame(static_cast<uint64_t>(step));
+    auto a = e->infer(f, plain), b = e->infer(f, slower);
+    ASSERT_TRUE(a && b);
+    EXPECT_EQ(a->critique(), b->critique());
+    EXPECT_TRUE(b->refined[0].route == a->refined[0].route);
+    EXPECT_LE(plan_desired_speed(b->refined[0]), plan_desired_speed(b->rough) + 1e-9) << step;
+    const bool a_faster = plan_desired_speed(a->refined[0]) > plan_desired_speed(a->rough);
+    (a_faster ? faster : not_faster) += 1;
+    EXPECT_TRUE(b->refined[0].speed == (a_faster ? a->rough.speed : a->refined[0].speed)) << step;
+  }
+  EXPECT_GT(faster, 0);  // both cases happen on these frames
+  EXPECT_GT(not_faster, 0);
 }
 
 // The risk margin: with True's logit ahead of False's by d, a margin below d still flags the

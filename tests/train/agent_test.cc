@@ -176,6 +176,23 @@ TEST(TrainCli, Stage1TrainsResumesAndEvalPrintsAllSections) {
   CliRun eig = run_cli("eval open-loop --data synthetic:36 --model " + dir + "/s2i/last.ckpt --gate risk");
   EXPECT_EQ(eig.code, 2);
   EXPECT_NE(eig.err.find("has an implicit critic, which writes no critique"), std::string::npos) << eig.err;
+  // --speed-merge slower changes no route error; a bad value: exit 2, one line.
+  CliRun es = run_cli("eval open-loop --data synthetic:36 --model " + dir + "/s2/last.ckpt --json --speed-merge slower");
+  CliRun er = run_cli("eval open-loop --data synthetic:36 --model " + dir + "/s2/last.ckpt --json");
+  ASSERT_EQ(es.code, 0) << es.err;
+  ASSERT_EQ(er.code, 0) << er.err;
+  {
+    auto js = nlohmann::json::parse(es.out)["waypoint_l2"]["all"], jr = nlohmann::json::parse(er.out)["waypoint_l2"]["all"];
+    EXPECT_EQ(js["stage1"], jr["stage1"]);
+    EXPECT_EQ(js["refined"]["route_l2"], jr["refined"]["route_l2"]);  // the refined route either way
+  }
+  CliRun esb = run_cli("eval open-loop --data synthetic:36 --model " + dir + "/s2/last.ckpt --speed-merge fastest");
+  EXPECT_EQ(esb.code, 2);
+  EXPECT_EQ(esb.err, "criticvla: --decode/--gate/--speed-merge: setting speed_merge=fastest: expected refined or slower\n");
+  CliRun dsm = run_cli(drive + "--set agent.model=" + dir + "/s2/last.ckpt --set agent.speed_merge=fastest");
+  EXPECT_EQ(dsm.code, 2);
+  EXPECT_NE(dsm.err.find("speed_merge=fastest: expected refined or slower"), std::string::npos) << dsm.err;
+  EXPECT_EQ(run_cli(drive + "--set agent.model=" + dir + "/s2/last.ckpt --set agent.speed_merge=slower").code, 0);
   CliRun ej = run_cli("eval open-loop --data synthetic:36 --model " + dir + "/last.ckpt --json");
   ASSERT_EQ(ej.code, 0) << ej.err;
   auto j = nlohmann::json::parse(ej.out);
