@@ -44,6 +44,13 @@ void randomize_lora(Engine& e, double scale = 0.05) {
       if (p.key().find("_B") != std::string::npos) p.value().normal_(0.0, scale);
 }
 
+// The DeltaAdaptors start at zero (A1 = A0); weights for them, so refinement moves the plan.
+void randomize_delta_adaptors(Engine& e) {
+  torch::NoGradGuard ng;
+  for (auto* mlp : {&e.impl().model->critic_->route_delta, &e.impl().model->critic_->speed_delta})
+    for (auto& p : (*mlp)->parameters()) p.normal_(0.0, 0.1);
+}
+
 double max_abs_diff(const Plan& a, const Plan& b) {
   double m = 0;
   for (int i = 0; i < kRoutePoints; ++i) m = std::max(m, (a.route[i] - b.route[i]).cwiseAbs().maxCoeff());
@@ -184,11 +191,7 @@ TEST(Model, RiskGateKeepsA0OnlyWhenNoRiskIsFlagged) {
   ASSERT_GE(t_false, 0);
   EngineSettings plain, gated;
   gated.gate_on_risk = true;
-  {  // the DeltaAdaptors start at zero (A1 = A0); give them weights so refinement moves the plan
-    torch::NoGradGuard ng;
-    for (auto* mlp : {&e->impl().model->critic_->route_delta, &e->impl().model->critic_->speed_delta})
-      for (auto& p : (*mlp)->parameters()) p.normal_(0.0, 0.1);
-  }
+  randomize_delta_adaptors(*e);
   SensorFrame f = make_frame(3);
   for (bool flag : {false, true}) {
     {
@@ -240,11 +243,7 @@ TEST(Model, SlowerSpeedOnlyNeverDrivesFasterThanStageOne) {
   auto e = Engine::create(small_config(), 5);
   ASSERT_TRUE(e);
   randomize_lora(*e);
-  {  // the DeltaAdaptors start at zero (A1 = A0); give them weights so refinement moves the plan
-    torch::NoGradGuard ng;
-    for (auto* mlp : {&e->impl().model->critic_->route_delta, &e->impl().model->critic_->speed_delta})
-      for (auto& p : (*mlp)->parameters()) p.normal_(0.0, 0.1);
-  }
+  randomize_delta_adaptors(*e);
   EngineSettings plain, slower;
   slower.slower_speed_only = true;
   int faster = 0, not_faster = 0;
