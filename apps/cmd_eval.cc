@@ -50,11 +50,10 @@ void add_eval_commands(CLI::App& app) {
   ol->callback([o] {
     if (o->split != "val" && o->split != "train" && o->split != "all")
       return fail(kExitBadInput, "--split: expected val, train or all, got '" + o->split + "'");
-    auto settings = model::EngineSettings::from_map(
-        {{"decode", o->decode},
-                                                    {"gate", o->gate},
-                                                    {"speed_merge", o->speed_merge},
-                                                    {"risk_margin", fmt::format("{}", o->risk_margin)}});
+    auto settings = model::EngineSettings::from_map({{"decode", o->decode},
+                                                     {"gate", o->gate},
+                                                     {"speed_merge", o->speed_merge},
+                                                     {"risk_margin", fmt::format("{}", o->risk_margin)}});
     if (!settings) return fail(kExitBadInput, "--decode/--gate/--speed-merge: " + settings.message());
     std::error_code ec;
     if (!std::filesystem::is_regular_file(o->model, ec)) return fail(kExitBadInput, "--model " + o->model + ": no such file");

@@ -3,6 +3,7 @@
 #include "engine/model/model_agent.h"
 
 #include <fmt/format.h>
+#include <fmt/ranges.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -54,10 +55,7 @@ class ModelAgent : public Agent {
     std::map<std::string, std::string> engine_keys;
     for (const auto& [k, v] : ctx.settings) {
       if (std::find_if(std::begin(known), std::end(known), [&](const char* n) { return k == n; }) == std::end(known))
-        return Status::error(fmt::format("{}: unknown setting agent.{} (known: model, mode, steps, noise, noise_seed, "
-                                         "decode, kv_cache, max_text, gate, risk_margin, speed_merge, plan_every, creep, speed, "
-                                         "checkpoint, "
-                                         "checkpoint_epoch)", me, k));
+        return Status::error(fmt::format("{}: unknown setting agent.{} (known: {})", me, k, fmt::join(known, ", ")));
       if (k != "model" && k != "checkpoint" && k != "checkpoint_epoch" && k != "plan_every" && k != "creep" &&
           k != "speed")
         engine_keys[k] = v;
