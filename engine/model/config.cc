@@ -81,18 +81,18 @@ Status ModelConfig::finalize() {
 
 nlohmann::json ModelConfig::to_json() const {
   nlohmann::json j{{"image_height", image_height},   {"image_width", image_width},
-                        {"conv_channels", conv_channels}, {"conv_kernels", conv_kernels},
-                        {"conv_strides", conv_strides},   {"d_model", d_model},
-                        {"n_heads", n_heads},             {"n_layers", n_layers},
-                        {"d_ff", d_ff},                   {"n_targets", n_targets},
-                        {"state_hidden", state_hidden},   {"route_queries", route_queries},
-                        {"speed_queries", speed_queries}, {"head_hidden", head_hidden},
-                        {"lora_rank", lora_rank},         {"lora_alpha", lora_alpha},
-                        {"enc_hidden1", enc_hidden1},     {"enc_hidden2", enc_hidden2},
-                        {"adaptor_hidden", adaptor_hidden}, {"max_text_tokens", max_text_tokens},
-                        {"target_scale", target_scale},   {"speed_scale", speed_scale},
-                        {"plan_scale", plan_scale},       {"vocab_size", vocab_size},
-                        {"tokenizer", tokenizer}};
+                 {"conv_channels", conv_channels}, {"conv_kernels", conv_kernels},
+                 {"conv_strides", conv_strides},   {"d_model", d_model},
+                 {"n_heads", n_heads},             {"n_layers", n_layers},
+                 {"d_ff", d_ff},                   {"n_targets", n_targets},
+                 {"state_hidden", state_hidden},   {"route_queries", route_queries},
+                 {"speed_queries", speed_queries}, {"head_hidden", head_hidden},
+                 {"lora_rank", lora_rank},         {"lora_alpha", lora_alpha},
+                 {"enc_hidden1", enc_hidden1},     {"enc_hidden2", enc_hidden2},
+                 {"adaptor_hidden", adaptor_hidden}, {"max_text_tokens", max_text_tokens},
+                 {"target_scale", target_scale},   {"speed_scale", speed_scale},
+                 {"plan_scale", plan_scale},       {"vocab_size", vocab_size},
+                 {"tokenizer", tokenizer}};
   // Written only when not the default, so checkpoints of the paper's critic keep the layout older
   // builds read.
   if (refine_reads != "all") j["refine_reads"] = refine_reads;

@@ -335,9 +335,11 @@ CriticForward CriticVLAImpl::critic(const Tensor& ctx, const PlanBatch& a0, cons
       // The refinement rows [P + L, T) do not see text keys from each sample's first digit on.
       Tensor ids = text->ids.contiguous();
       std::vector<int64_t> vis(static_cast<size_t>(B));
+      Tensor lens = text->len.contiguous();
       auto acc = ids.accessor<int64_t, 2>();
+      auto len = lens.accessor<int64_t, 1>();
       for (int64_t b = 0; b < B; ++b) {
-        std::vector<int> row(static_cast<size_t>(text->len[b].item<int64_t>()));
+        std::vector<int> row(static_cast<size_t>(len[b]));
         for (size_t i = 0; i < row.size(); ++i) row[i] = static_cast<int>(acc[b][static_cast<int64_t>(i)]);
         vis[static_cast<size_t>(b)] = refine_visible_text(row, cfg_);
       }
