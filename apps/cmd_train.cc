@@ -209,6 +209,10 @@ void add_train_commands(CLI::App& app) {
   s2->add_option("--refine-reads", o2->opt.refine_reads,
                  "all (the paper: the refinement attends to the whole critique) or decisions (only up to its first "
                  "number: the risks and reduce/increase/maintain); default: the --init checkpoint's");
+  s2->add_option("--vision-lora-rank", o2->opt.vision_lora_rank,
+                 "Give the critic its own view of the image: LoRA of this rank on the vision encoder's convolutions "
+                 "too (0: it reads Stage-1's visual tokens; default: the --init checkpoint's)")
+      ->check(CLI::Range(0, 64));
   s2->add_option("--w-lang", o2->opt.w_lang, "Loss weight of the critique cross-entropy (default 1)")
       ->check(CLI::Range(0.0, 1e6));
   s2->callback([o2] { run_train(*o2); });

@@ -33,6 +33,7 @@ std::string value_text(const nlohmann::json& v) { return v.is_string() ? v.get<s
 nlohmann::json every_field(const ModelConfig& c) {
   nlohmann::json j = c.to_json();
   j["refine_reads"] = c.refine_reads;
+  j["vision_lora_rank"] = c.vision_lora_rank;
   return j;
 }
 
@@ -71,6 +72,7 @@ Status ModelConfig::finalize() {
   if (lora_rank < 1 || !(lora_alpha > 0)) return bad("lora_rank and lora_alpha must be positive");
   if (enc_hidden1 < 1 || enc_hidden2 < 1 || adaptor_hidden < 1) return bad("encoder/adaptor widths must be >= 1");
   if (max_text_tokens < 8 || max_text_tokens > 512) return bad("max_text_tokens must be in 8..512");
+  if (vision_lora_rank < 0) return bad("vision_lora_rank must be >= 0");
   if (refine_reads != "all" && refine_reads != "decisions")
     return bad("refine_reads must be all or decisions, not '" + refine_reads + "'");
   if (vocab_size != tk.size() || tokenizer != tk.version())
@@ -96,6 +98,7 @@ nlohmann::json ModelConfig::to_json() const {
   // Written only when not the default, so checkpoints of the paper's critic keep the layout older
   // builds read.
   if (refine_reads != "all") j["refine_reads"] = refine_reads;
+  if (vision_lora_rank != 0) j["vision_lora_rank"] = vision_lora_rank;
   return j;
 }
 
@@ -129,6 +132,7 @@ Result<ModelConfig> ModelConfig::from_json(const nlohmann::json& j) {
   get(j, "vocab_size", c.vocab_size, err);
   get(j, "tokenizer", c.tokenizer, err);
   if (j.contains("refine_reads")) get(j, "refine_reads", c.refine_reads, err);  // absent before it existed
+  if (j.contains("vision_lora_rank")) get(j, "vision_lora_rank", c.vision_lora_rank, err);  // likewise
   if (!err.empty()) return Status::error(err);
   auto known = every_field(c);
   for (auto it = j.begin(); it != j.end(); ++it)
@@ -206,8 +210,9 @@ FlopsEstimate estimate_flops(const ModelConfig& c, int text_tokens) {
   const double prefix = ctx + 1 + na;
   const double text = text_tokens + 2;  // BOS .. EOS
   double lm = 2.0 * text * d * c.vocab_size;
-  f.critic = enc + backbone(prefix + text + na, 0) + lm + adaptor;
-  f.implicit_critic = enc + backbone(prefix + na, 0) + adaptor;
+  if (c.vision_lora_rank > 0) f.critic_vision = f.vision;  // LoRA merged into the kernels: same cost
+  f.critic = f.critic_vision + enc + backbone(prefix + text + na, 0) + lm + adaptor;
+  f.implicit_critic = f.critic_vision + enc + backbone(prefix + na, 0) + adaptor;
   return f;
 }
 

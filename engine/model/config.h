@@ -45,6 +45,13 @@ struct ModelConfig {
   // them, and at inference it copies the critic's own guesses. Changes no weight shapes (a Stage-2
   // option: `train stage2 --refine-reads`); absent in a checkpoint's config = "all".
   std::string refine_reads = "all";
+  // The critic's own view of the image. 0 (the paper's reading of "reuse the frozen Stage-1"):
+  // the critic reads Stage-1's visual tokens. R > 0: LoRA of rank R (alpha = 2R) on every
+  // convolution of the vision encoder too, so the critic computes its own visual tokens, trained
+  // by its language and refinement losses (Stage-1's weights stay frozen; B = 0 at the start, so
+  // the critic first sees exactly Stage-1's tokens). Adds weights (a Stage-2 option: `train
+  // stage2 --vision-lora-rank`); absent in a checkpoint's config = 0.
+  int vision_lora_rank = 0;
   // Input scales (inputs are multiplied by these).
   double target_scale = 0.05, speed_scale = 0.1, plan_scale = 0.1;
   // The tokenizer's vocabulary (size and version) the language head was built for.
@@ -72,6 +79,7 @@ struct FlopsEstimate {
   double stage1 = 0;  // the whole Stage-1 pass, vision included
   double critic = 0;  // one language critic step with `text_tokens` critique tokens (no vision)
   double implicit_critic = 0;  // one implicit critic step
+  double critic_vision = 0;    // the critic's own vision pass (vision_lora_rank > 0), in both critic figures
   int text_tokens = 0;
 };
 FlopsEstimate estimate_flops(const ModelConfig& c, int text_tokens);

@@ -4,6 +4,7 @@
 #include "engine/model/vla.h"
 
 #include <dlfcn.h>
+#include <fmt/format.h>
 #include <torch/csrc/jit/serialization/pickle.h>
 
 #include <algorithm>
@@ -131,6 +132,17 @@ CriticImpl::CriticImpl(const ModelConfig& c)
   register_module("speed_delta", speed_delta);
   lm_w = register_parameter("lm_w", uniform_init({c.vocab_size, d}, d));
   lm_b = register_parameter("lm_b", torch::zeros({c.vocab_size}));
+  if (c.vision_lora_rank > 0) {
+    int64_t cin = 3;
+    const int64_t r = c.vision_lora_rank;
+    for (size_t i = 0; i < c.conv_kernels.size(); ++i) {
+      const int64_t cout = i < c.conv_channels.size() ? c.conv_channels[i] : d;
+      const int64_t fan_in = cin * c.conv_kernels[i] * c.conv_kernels[i];
+      conv_A.push_back(register_parameter("conv" + std::to_string(i) + "_A", uniform_init({r, fan_in}, fan_in)));
+      conv_B.push_back(register_parameter("conv" + std::to_string(i) + "_B", torch::zeros({cout, r})));
+      cin = cout;
+    }
+  }
   // A1 = A0 at initialisation: the last DeltaAdaptor layers start at zero.
   torch::NoGradGuard ng;
   for (auto* m : {&route_delta, &speed_delta}) {
@@ -263,14 +275,38 @@ Tensor CriticVLAImpl::lm_logits(const Tensor& h) {
   return at::linear(final_norm(h), critic_->lm_w, critic_->lm_b);
 }
 
-Tensor CriticVLAImpl::encode_context(const FrameBatch& in) {
-  Tensor x = in.image;
-  for (size_t i = 0; i < s1->convs.size(); ++i) {
-    x = s1->convs[i]->forward(x);
-    if (i + 1 < s1->convs.size()) x = torch::relu(x);
+namespace {
+// The vision encoder's visual tokens [B, Nv, d]; with `lora`, each kernel W + s (B A).
+Tensor visual_tokens(Stage1Impl& s1, const CriticImpl* lora, double scale, const Tensor& image) {
+  Tensor x = image;
+  for (size_t i = 0; i < s1.convs.size(); ++i) {
+    auto& conv = s1.convs[i];
+    if (lora) {
+      const auto& o = conv->options;
+      Tensor w = conv->weight + scale * torch::mm(lora->conv_B[i], lora->conv_A[i]).view(conv->weight.sizes());
+      const int64_t pad = conv->weight.size(2) / 2;  // as Stage1Impl builds them: padding k / 2
+      x = torch::conv2d(x, w, conv->bias, o.stride(), {pad, conv->weight.size(3) / 2});
+    } else {
+      x = conv->forward(x);
+    }
+    if (i + 1 < s1.convs.size()) x = torch::relu(x);
   }
-  const int64_t B = x.size(0);
-  Tensor vis = x.flatten(2).transpose(1, 2) + s1->vis_pos;
+  return x.flatten(2).transpose(1, 2) + s1.vis_pos;
+}
+}  // namespace
+
+Tensor CriticVLAImpl::critic_context(const FrameBatch& in, const Tensor& stage1_ctx) {
+  if (!critic_has_own_vision()) return stage1_ctx;
+  const int64_t nv = cfg_.visual_tokens();
+  const double scale = 2.0;  // alpha / r with alpha = 2r
+  return torch::cat({visual_tokens(*s1, critic_.get(), scale, in.image),
+                     stage1_ctx.narrow(1, nv, stage1_ctx.size(1) - nv)},
+                    1);
+}
+
+Tensor CriticVLAImpl::encode_context(const FrameBatch& in) {
+  Tensor vis = visual_tokens(*s1, nullptr, 0.0, in.image);
+  const int64_t B = vis.size(0);
   Tensor tp = in.targets * cfg_.target_scale;
   Tensor rows = torch::cat({torch::cat({tp, torch::zeros({B, cfg_.n_targets, 1})}, 2),
                             torch::cat({torch::zeros({B, 1, 2}), (in.speed * cfg_.speed_scale).view({B, 1, 1})}, 2)},
@@ -535,6 +571,32 @@ Status Engine::Impl::set_refine_reads(const std::string& r) {
   return Status::ok();
 }
 
+Status Engine::Impl::set_vision_lora_rank(int rank) {
+  if (rank == cfg.vision_lora_rank) return Status::ok();
+  if (cfg.vision_lora_rank != 0)
+    return Status::error(fmt::format("the critic already has vision LoRA of rank {}", cfg.vision_lora_rank));
+  ModelConfig c = cfg;
+  c.vision_lora_rank = rank;
+  if (Status st = c.finalize(); !st) return st;
+  try {
+    CriticVLA grown(c);
+    torch::NoGradGuard ng;
+    auto have = model->named_parameters(true);
+    for (auto& p : grown->named_parameters(true))
+      if (const Tensor* t = have.find(p.key())) p.value().copy_(*t);
+    auto bufs = model->named_buffers(true);
+    for (auto& b : grown->named_buffers(true))
+      if (const Tensor* t = bufs.find(b.key())) b.value().copy_(*t);
+    model = grown;
+    cfg = c;
+    merged_.clear();
+    merged_key_ = -1;
+  } catch (const std::exception& e) {
+    return Status::error("vision LoRA: " + first_line(e.what()));
+  }
+  return Status::ok();
+}
+
 Result<FrameBatch> Engine::Impl::frame_input(const SensorFrame& f) const {
   return make_frame_batch({&f}, cfg);
 }
@@ -753,6 +815,7 @@ Result<EngineOutput> Engine::infer(const SensorFrame& frame, const EngineSetting
     out.stage1_ms = std::chrono::duration<double, std::milli>(t1 - t0).count();
     if (settings.mode == CriticMode::None) return out;
     PlanBatch cur = a0;
+    ctx = m.critic_context(*in, ctx);
     if (settings.noise_sigma > 0) {
       std::mt19937_64 rng(derive_seed(settings.noise_seed ^ splitmix64(static_cast<uint64_t>(frame.step)), "a0-noise"));
       auto gauss = [&] {  // Box-Muller on the standard-defined mt19937_64 stream
@@ -942,7 +1005,7 @@ double measure_train_samples_per_s(Engine& engine, bool stage2, int batch, int s
         ctx = m.encode_context(in);
         a0 = m.stage1(ctx);
       }
-      l = critic_loss(m.critic(ctx, a0, &*tb, CriticMode::Language), &*tb, gt);
+      l = critic_loss(m.critic(m.critic_context(in, ctx), a0, &*tb, CriticMode::Language), &*tb, gt);
     } else {
       l = stage1_loss(m.stage1(m.encode_context(in)), gt);
     }

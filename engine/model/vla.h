@@ -88,6 +88,9 @@ struct CriticImpl : torch::nn::Module {
   Tensor refine_queries;     // [30, d]: 20 route + 10 speed
   Mlp route_delta, speed_delta;  // DeltaAdaptor: d -> 2h -> h -> 2, SiLU (last layer zero)
   Tensor lm_w, lm_b;             // language head [vocab, d], [vocab]
+  // ModelConfig::vision_lora_rank > 0: per convolution, A [rank, cin*k*k] and B [cout, rank]
+  // (zero at init); the critic's kernel is W + (alpha/r) (B A) reshaped, alpha = 2 rank.
+  std::vector<Tensor> conv_A, conv_B;
 };
 TORCH_MODULE(Critic);
 
@@ -125,9 +128,14 @@ class CriticVLAImpl : public torch::nn::Module {
   const ModelConfig& config() const { return cfg_; }
   // The one config field that changes no weight shape (Engine::Impl::set_refine_reads).
   void set_refine_reads(const std::string& r) { cfg_.refine_reads = r; }
+  bool critic_has_own_vision() const { return cfg_.vision_lora_rank > 0; }
 
   // Visual + state tokens [B, Nv + Ns, d] (Stage-1 encoders).
   Tensor encode_context(const FrameBatch& in);
+  // The context the critic reads: `stage1_ctx` itself, or with vision_lora_rank > 0 its own
+  // visual tokens (the convolutions with LoRA) beside Stage-1's state tokens. Differentiable in
+  // the critic's conv LoRA.
+  Tensor critic_context(const FrameBatch& in, const Tensor& stage1_ctx);
   // A0 from the context.
   PlanBatch stage1(const Tensor& ctx, bool with_lora = false);
   // Teacher-forced critic (language) or implicit critic; `text` ignored for Implicit.
@@ -193,6 +201,10 @@ struct Engine::Impl {
   // Switches ModelConfig::refine_reads of a loaded model (a Stage-2 training option); error for a
   // value other than all / decisions.
   Status set_refine_reads(const std::string& r);
+  // Gives a loaded model's critic its own view (ModelConfig::vision_lora_rank = rank, a Stage-2
+  // training option): a model of that config with every existing tensor copied and the new conv
+  // LoRA at B = 0, so its outputs are unchanged. Error when the model already has another rank.
+  Status set_vision_lora_rank(int rank);
   // One critic step on a single frame's context: A0 -> (critique, A1).
   PlanBatch critic_step(const Tensor& ctx, const PlanBatch& a0, const EngineSettings& s,
                         std::string* critique, bool* well_formed, int* steps, int* tokens,

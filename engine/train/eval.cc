@@ -143,6 +143,7 @@ Result<OpenLoopReport> evaluate_open_loop(model::Engine& engine, const criticdri
       double v[10] = {mean_l2(a0.route, gt.route), mean_l2(a0.speed, gt.speed), 0, 0, 0, 0,
                       mean_l2(bb.route, gt.route), mean_l2(bb.speed, gt.speed), 0, 0};
       if (critic) {
+        ctx = m.critic_context(*in, ctx);
         std::string text;
         bool wf = false;
         int steps = 0, tokens = 0;

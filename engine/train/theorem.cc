@@ -201,16 +201,21 @@ Result<TheoremReport> analyze_theorem(model::Engine& engine, int64_t n_train,
   };
   try {
     c10::InferenceMode guard;
-    auto context = [&](const TheoremFrame& f) -> Result<torch::Tensor> {
+    struct Contexts {
+      torch::Tensor stage1, critic;  // what Stage-1 reads, what the critic reads
+    };
+    auto context = [&](const TheoremFrame& f) -> Result<Contexts> {
       auto in = impl.frame_input(f.input);
       if (!in) return Status::error(f.route_key + ": " + in.message());
-      return m.encode_context(*in);
+      torch::Tensor c = m.encode_context(*in);
+      return Contexts{c, m.critic_context(*in, c)};
     };
-    auto refine = [&](const torch::Tensor& ctx, const Plan& a) {
+    auto refine = [&](const Contexts& ctx, const Plan& a) {
       std::string text;
       bool wf = false;
       int steps = 0, tokens = 0;
-      return model::plan_from(impl.critic_step(ctx, model::make_plan_batch({a}), s, &text, &wf, &steps, &tokens), 0);
+      return model::plan_from(
+          impl.critic_step(ctx.critic, model::make_plan_batch({a}), s, &text, &wf, &steps, &tokens), 0);
     };
     for (int64_t i = 0; i < n_train; ++i) {
       auto f = train_frame(i);
@@ -242,7 +247,7 @@ Result<TheoremReport> analyze_theorem(model::Engine& engine, int64_t n_train,
       if (!ctx) return ctx.status();
       HeldOutCheck h;
       h.route_key = f->route_key;
-      Plan a0 = model::plan_from(m.stage1(*ctx), 0), a1 = refine(*ctx, a0);
+      Plan a0 = model::plan_from(m.stage1(ctx->stage1), 0), a1 = refine(*ctx, a0);
       h.q0 = value(f->scene, a0);
       h.q1 = value(f->scene, a1);
       h.q_star = std::max({value(f->scene, f->scene.expert), h.q0, h.q1});

@@ -97,6 +97,7 @@ nlohmann::json result_options(const TrainOptions& o) {
     if (o.implicit_critic) j["critic"] = "implicit";  // absent: language (runs before this option resume)
     if (o.gen_critique_share > 0) j["gen_critique_share"] = o.gen_critique_share;  // absent: 0
     if (!o.refine_reads.empty()) j["refine_reads"] = o.refine_reads;  // absent: the init's
+    if (o.vision_lora_rank >= 0) j["vision_lora_rank"] = o.vision_lora_rank;  // absent: the init's
   }
   return j;
 }
@@ -233,6 +234,7 @@ class Loop {
         torch::NoGradGuard ng;
         ctx = m.encode_context(b->frame);
       }
+      ctx = m.critic_context(b->frame, ctx);  // with vision LoRA: differentiable in it
       const model::TextBatch* text = o_.implicit_critic ? nullptr : &b->text;
       if (!o_.implicit_critic && o_.gen_critique_share > 0) {
         auto gen = generated_text(*b, ctx, epoch, draw0);
@@ -267,7 +269,7 @@ class Loop {
       std::string text;
       bool wf = false;
       int steps = 0, tokens = 0;
-      engine_.impl().critic_step(ctx.narrow(0, k, 1), model::make_plan_batch({model::plan_from(b.rough, k)}), gs, &text,
+      engine_.impl().critic_step(ctx.narrow(0, k, 1).detach(), model::make_plan_batch({model::plan_from(b.rough, k)}), gs, &text,
                                  &wf, &steps, &tokens);
       texts[static_cast<size_t>(k)] = std::move(text);
     }
@@ -289,6 +291,7 @@ class Loop {
       Tensor ctx = m.encode_context(b->frame);
       const double bs = static_cast<double>(b->size);
       if (stage2()) {
+        ctx = m.critic_context(b->frame, ctx);
         const model::TextBatch* text = o_.implicit_critic ? nullptr : &b->text;
         auto out = m.critic(ctx, b->rough, text, o_.implicit_critic ? CriticMode::Implicit : CriticMode::Language);
         auto l = model::critic_loss(out, text, b->expert, w);
@@ -472,6 +475,9 @@ Status check_options(const TrainOptions& o) {
     return Status::error("--refine-reads needs stage2 with the language critic");
   if (!o.refine_reads.empty() && o.refine_reads != "all" && o.refine_reads != "decisions")
     return Status::error("--refine-reads: expected all or decisions, got '" + o.refine_reads + "'");
+  if (o.vision_lora_rank >= 0 && o.stage != Stage::Stage2)
+    return Status::error("--vision-lora-rank needs stage2");
+  if (o.vision_lora_rank > 64) return Status::error("--vision-lora-rank: must be in 0..64");
   if (o.stage == Stage::Stage2 && o.init.empty()) return Status::error("stage2: --init STAGE1_CKPT is required");
   if (o.stage == Stage::Stage2 && !o.config.empty())
     return Status::error("stage2: --config is not allowed (the architecture comes from --init)");
@@ -546,6 +552,9 @@ Result<TrainSummary> run_training(const TrainOptions& o, const SampleSource& dat
     if (made) init_info = {{"path", o.init}, {"stage", im.stage}, {"manifest", im.manifest}, {"metrics", im.metrics}};
     if (made && !o.refine_reads.empty())
       if (Status st = made->impl().set_refine_reads(o.refine_reads); !st) return Status::error("--refine-reads: " + st.message());
+    if (made && o.vision_lora_rank >= 0)
+      if (Status st = made->impl().set_vision_lora_rank(o.vision_lora_rank); !st)
+        return Status::error("--vision-lora-rank: " + st.message());
   }
   if (!made) return Status::error((o.stage == Stage::Stage2 ? "--init: " : "") + made.message());
 

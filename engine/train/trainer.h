@@ -78,6 +78,9 @@ struct TrainOptions {
   // "" keeps the --init checkpoint's). "decisions": the refinement reads the critique only up to
   // its first number, so it cannot learn to copy the annotator's (expert-derived) numbers.
   std::string refine_reads;
+  // Stage-2: ModelConfig::vision_lora_rank of the trained critic (-1 keeps the --init
+  // checkpoint's; R > 0 gives it its own view of the image: LoRA on the vision convolutions).
+  int vision_lora_rank = -1;
   std::string out_dir;         // checkpoints, log, state
   std::string init;            // Stage-2: the Stage-1 checkpoint to start from (required)
   std::vector<std::string> config;  // Stage-1: ModelConfig overrides "key=value"

@@ -193,6 +193,29 @@ TEST(ModelConfig, RefineReadsIsOptionalInTheJsonAndChecked) {
   EXPECT_NE(d.finalize().message().find("refine_reads must be all or decisions, not 'numbers'"), std::string::npos);
 }
 
+TEST(ModelConfig, VisionLoraRankIsOptionalInTheJsonAndCountsTheCriticsOwnVisionPass) {
+  ModelConfig c;
+  ASSERT_TRUE(c.finalize());
+  EXPECT_EQ(c.vision_lora_rank, 0);
+  EXPECT_FALSE(c.to_json().contains("vision_lora_rank"));  // older builds read the layout
+  ModelConfig d = c;
+  ASSERT_TRUE(d.set("vision_lora_rank", "4"));
+  EXPECT_EQ(d.to_json()["vision_lora_rank"], 4);
+  auto back = ModelConfig::from_json(d.to_json());
+  ASSERT_TRUE(back) << back.message();
+  EXPECT_EQ(back->vision_lora_rank, 4);
+  EXPECT_EQ(d.diff(c), "vision_lora_rank 4 vs 0");
+  // The critic's own view costs one more vision pass, in both critic figures; Stage-1's is unchanged.
+  const auto f0 = estimate_flops(c, 30), f4 = estimate_flops(d, 30);
+  EXPECT_EQ(f0.critic_vision, 0.0);
+  EXPECT_EQ(f4.critic_vision, f4.vision);
+  EXPECT_DOUBLE_EQ(f4.critic - f0.critic, f0.vision);
+  EXPECT_DOUBLE_EQ(f4.implicit_critic - f0.implicit_critic, f0.vision);
+  EXPECT_EQ(f4.stage1, f0.stage1);
+  ASSERT_TRUE(d.set("vision_lora_rank", "-1"));
+  EXPECT_NE(d.finalize().message().find("vision_lora_rank must be >= 0"), std::string::npos);
+}
+
 TEST(ModelConfig, FinalizeRejectsBadCombinations) {
   ModelConfig c;
   c.route_queries = 3;

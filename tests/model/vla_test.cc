@@ -492,6 +492,79 @@ TEST(Model, ZeroLoraLeavesStage1UnchangedAndCriticTrainingLeavesItAlone) {
   }
 }
 
+// ModelConfig::vision_lora_rank: the critic computes its own visual tokens through LoRA on the
+// convolutions. Grown from a trained model with B = 0 it sees exactly Stage-1's tokens (every
+// output unchanged); with B != 0 only its visual tokens move, Stage-1 and the state tokens stay;
+// gradients reach the conv LoRA and nothing of Stage-1; the checkpoint keeps it.
+TEST(Model, VisionLoraStartsAtStage1sViewAndOnlyTheCriticsTokensMove) {
+  auto e = Engine::create(small_config(), 3);
+  ASSERT_TRUE(e);
+  randomize_lora(*e);
+  randomize_delta_adaptors(*e);
+  SensorFrame f = make_frame(9);
+  auto before = e->infer(f, EngineSettings{});
+  ASSERT_TRUE(before) << before.message();
+  ASSERT_TRUE(e->impl().set_vision_lora_rank(3));
+  EXPECT_EQ(e->config().vision_lora_rank, 3);
+  ASSERT_TRUE(e->impl().set_vision_lora_rank(3));  // the same rank: nothing to do
+  EXPECT_EQ(e->impl().set_vision_lora_rank(5).message(), "the critic already has vision LoRA of rank 3");
+  auto& m = *e->impl().model;
+  ASSERT_EQ(m.critic_->conv_A.size(), small_config().conv_kernels.size());
+  auto after = e->infer(f, EngineSettings{});
+  ASSERT_TRUE(after) << after.message();
+  EXPECT_TRUE(plans_equal(before->rough, after->rough));
+  EXPECT_TRUE(plans_equal(before->refined[0], after->refined[0]));
+  EXPECT_EQ(before->critique(), after->critique());
+  auto in = e->impl().frame_input(f);
+  ASSERT_TRUE(in);
+  Tensor ctx = m.encode_context(*in);
+  EXPECT_TRUE(torch::equal(m.critic_context(*in, ctx), ctx));
+
+  {
+    torch::NoGradGuard ng;
+    for (auto& b : m.critic_->conv_B) b.normal_(0.0, 0.05);
+  }
+  const int64_t nv = e->config().visual_tokens();
+  Tensor own = m.critic_context(*in, ctx);
+  EXPECT_FALSE(torch::equal(own.narrow(1, 0, nv), ctx.narrow(1, 0, nv)));
+  EXPECT_TRUE(torch::equal(own.narrow(1, nv, ctx.size(1) - nv), ctx.narrow(1, nv, ctx.size(1) - nv)));
+  auto moved = e->infer(f, EngineSettings{});
+  ASSERT_TRUE(moved);
+  EXPECT_TRUE(plans_equal(before->rough, moved->rough));  // Stage-1 reads its own tokens
+  EXPECT_FALSE(plans_equal(before->refined[0], moved->refined[0]));
+
+  // Gradients: the conv LoRA gets one, Stage-1's kernels none (frozen, as the trainer has them).
+  for (auto& p : m.s1->parameters()) p.set_requires_grad(false);
+  auto tb = make_text_batch({"risk: collision=False speed=False direction=False pedestrian=False stop_sign=False "
+                             "traffic_light=False\naction: maintain speed at 5.0 m/s; maintain direction"},
+                            e->config());
+  ASSERT_TRUE(tb);
+  PlanBatch a0 = m.stage1(ctx.detach());
+  auto l = critic_loss(m.critic(m.critic_context(*in, ctx.detach()), a0, &*tb, CriticMode::Language), &*tb, a0);
+  l.total.backward();
+  for (size_t i = 0; i < m.critic_->conv_A.size(); ++i) {
+    ASSERT_TRUE(m.critic_->conv_A[i].grad().defined()) << i;
+    EXPECT_GT(m.critic_->conv_A[i].grad().abs().sum().item<double>(), 0.0) << i;
+  }
+  for (auto& c : m.s1->convs) EXPECT_FALSE(c->weight.grad().defined());
+  for (auto& p : m.s1->parameters()) p.set_requires_grad(true);
+
+  // The checkpoint keeps the rank and the weights; a model without it is another architecture.
+  std::string path = tmp_path("vislora");
+  ASSERT_TRUE(e->save(path, {}));
+  auto l2 = Engine::load(path);
+  ASSERT_TRUE(l2) << l2.message();
+  EXPECT_EQ(l2->config().vision_lora_rank, 3);
+  auto again = l2->infer(f, EngineSettings{});
+  ASSERT_TRUE(again);
+  EXPECT_TRUE(plans_equal(moved->refined[0], again->refined[0]));
+  ModelConfig plain = small_config();
+  auto r = Engine::load(path, &plain);
+  ASSERT_FALSE(r);
+  EXPECT_NE(r.message().find("vision_lora_rank 3 vs 0"), std::string::npos) << r.message();
+  std::remove(path.c_str());
+}
+
 TEST(Checkpoint, RoundTripsExactly) {
   auto e = Engine::create(small_config(), 4);
   ASSERT_TRUE(e);

@@ -141,6 +141,11 @@ TEST(TrainCli, Stage1TrainsResumesAndEvalPrintsAllSections) {
                              "/s2x --refine-reads numbers");
   EXPECT_EQ(bad_reads.code, 2);
   EXPECT_EQ(bad_reads.err, "criticvla: --refine-reads: expected all or decisions, got 'numbers'\n");
+  CliRun bad_rank = run_cli("train stage2 --data synthetic:36 --init " + dir + "/last.ckpt --out " + dir +
+                            "/s2x --vision-lora-rank 65");
+  EXPECT_EQ(bad_rank.code, 2);
+  EXPECT_NE(bad_rank.err.find("--vision-lora-rank"), std::string::npos) << bad_rank.err;
+  EXPECT_EQ(std::count(bad_rank.err.begin(), bad_rank.err.end(), '\n'), 1) << bad_rank.err;
   CliRun implicit_reads = run_cli("train stage2 --data synthetic:36 --init " + dir + "/last.ckpt --out " + dir +
                                   "/s2x --critic implicit --refine-reads decisions");
   EXPECT_EQ(implicit_reads.code, 2);

@@ -321,6 +321,42 @@ TEST(Trainer, GeneratedCritiqueShareIsDeterministicAndChangesTheRefinement) {
   for (const auto& d : {d1, a, b, z, bad.out_dir}) fs::remove_all(d);
 }
 
+// --vision-lora-rank: the critic trained with its own view of the image. Stage-1 stays bitwise
+// untouched, the conv LoRA learns, the rank is in the checkpoint's config and the manifest; the
+// option needs stage2.
+TEST(Trainer, VisionLoraTrainsTheCriticsOwnViewAndLeavesStage1Alone) {
+  MemorySampleSource src(samples(24, 6, true));
+  const std::string d1 = fresh_dir("vl_init"), d2 = fresh_dir("vl_s2");
+  TrainOptions o = base_options(Stage::Stage1, d1);
+  o.epochs = 1;
+  o.epoch_samples = 32;
+  ASSERT_TRUE(run_training(o, src, {{"path", "memory"}}, nullptr));
+  TrainOptions o2 = base_options(Stage::Stage2, d2);
+  o2.init = d1 + "/last.ckpt";
+  o2.epochs = 1;
+  o2.epoch_samples = 48;
+  o2.val_fraction = 0.0;
+  o2.vision_lora_rank = 2;
+  auto r = run_training(o2, src, {{"path", "memory"}}, nullptr);
+  ASSERT_TRUE(r) << r.message();
+  model::CheckpointMeta meta;
+  auto e = model::Engine::load(d2 + "/last.ckpt", nullptr, &meta);
+  ASSERT_TRUE(e) << e.message();
+  EXPECT_EQ(e->config().vision_lora_rank, 2);
+  EXPECT_EQ(meta.manifest["train_options"]["vision_lora_rank"], 2);
+  for (const auto& b : e->impl().model->critic_->conv_B) EXPECT_GT(b.abs().sum().item<double>(), 0.0);
+  auto init = model::Engine::load(o2.init);
+  ASSERT_TRUE(init);
+  auto pa = init->impl().model->s1->named_parameters(true), pb = e->impl().model->s1->named_parameters(true);
+  for (const auto& p : pa) EXPECT_TRUE(torch::equal(p.value(), pb[p.key()])) << p.key();
+  TrainOptions bad = base_options(Stage::Stage1, fresh_dir("vl_bad"));
+  bad.vision_lora_rank = 2;
+  auto rb = run_training(bad, src, {{"path", "memory"}}, nullptr);
+  ASSERT_FALSE(rb);
+  EXPECT_EQ(rb.message(), "--vision-lora-rank needs stage2");
+  for (const auto& d : {d1, d2, bad.out_dir}) fs::remove_all(d);
+}
+
 // Interrupted after epoch 1 of 3 and resumed == 3 epochs in one go: every tensor bitwise, the log.
 TEST(Trainer, ResumeEqualsUninterrupted) {
   MemorySampleSource src(samples(30, 6, true));
