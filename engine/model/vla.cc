@@ -579,7 +579,14 @@ Status Engine::Impl::set_vision_lora_rank(int rank) {
   c.vision_lora_rank = rank;
   if (Status st = c.finalize(); !st) return st;
   try {
+    // The new A are drawn from a generator at torch's default seed, whatever the global RNG's
+    // state (restored after): the same grown model in any process, for any --seed, as the
+    // critic's other weights come from the checkpoint.
+    auto gen = at::detail::getDefaultCPUGenerator();
+    Tensor rng_state = gen.get_state();
+    torch::manual_seed(c10::default_rng_seed_val);
     CriticVLA grown(c);
+    gen.set_state(rng_state);
     torch::NoGradGuard ng;
     auto have = model->named_parameters(true);
     for (auto& p : grown->named_parameters(true))

@@ -203,7 +203,8 @@ struct Engine::Impl {
   Status set_refine_reads(const std::string& r);
   // Gives a loaded model's critic its own view (ModelConfig::vision_lora_rank = rank, a Stage-2
   // training option): a model of that config with every existing tensor copied and the new conv
-  // LoRA at B = 0, so its outputs are unchanged. Error when the model already has another rank.
+  // LoRA at B = 0, so its outputs are unchanged; its A come from torch's default seed (the global
+  // RNG is left alone). Error when the model already has another rank.
   Status set_vision_lora_rank(int rank);
   // One critic step on a single frame's context: A0 -> (critique, A1).
   PlanBatch critic_step(const Tensor& ctx, const PlanBatch& a0, const EngineSettings& s,

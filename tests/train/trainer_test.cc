@@ -345,16 +345,21 @@ TEST(Trainer, VisionLoraTrainsTheCriticsOwnViewAndLeavesStage1Alone) {
   EXPECT_EQ(e->config().vision_lora_rank, 2);
   EXPECT_EQ(meta.manifest["train_options"]["vision_lora_rank"], 2);
   for (const auto& b : e->impl().model->critic_->conv_B) EXPECT_GT(b.abs().sum().item<double>(), 0.0);
-  auto init = model::Engine::load(o2.init);
+  auto init = model::Engine::load(o2.init);  // fewer tensors: compared by hand
   ASSERT_TRUE(init);
   auto pa = init->impl().model->s1->named_parameters(true), pb = e->impl().model->s1->named_parameters(true);
   for (const auto& p : pa) EXPECT_TRUE(torch::equal(p.value(), pb[p.key()])) << p.key();
+  // The same command twice: the same weights, the new LoRA's A included.
+  TrainOptions o3 = o2;
+  o3.out_dir = fresh_dir("vl_s2b");
+  ASSERT_TRUE(run_training(o3, src, {{"path", "memory"}}, nullptr));
+  expect_same_tensors(d2 + "/last.ckpt", o3.out_dir + "/last.ckpt", "", true);
   TrainOptions bad = base_options(Stage::Stage1, fresh_dir("vl_bad"));
   bad.vision_lora_rank = 2;
   auto rb = run_training(bad, src, {{"path", "memory"}}, nullptr);
   ASSERT_FALSE(rb);
   EXPECT_EQ(rb.message(), "--vision-lora-rank needs stage2");
-  for (const auto& d : {d1, d2, bad.out_dir}) fs::remove_all(d);
+  for (const auto& d : {d1, d2, o3.out_dir, bad.out_dir}) fs::remove_all(d);
 }
 
 // Interrupted after epoch 1 of 3 and resumed == 3 epochs in one go: every tensor bitwise, the log.
