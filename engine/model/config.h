@@ -77,7 +77,7 @@ struct ModelConfig {
 struct FlopsEstimate {
   double vision = 0;  // the convolution stack
   double stage1 = 0;  // the whole Stage-1 pass, vision included
-  double critic = 0;  // one language critic step with `text_tokens` critique tokens (no vision)
+  double critic = 0;  // one language critic step with `text_tokens` critique tokens (+ critic_vision)
   double implicit_critic = 0;  // one implicit critic step
   double critic_vision = 0;    // the critic's own vision pass (vision_lora_rank > 0), in both critic figures
   int text_tokens = 0;

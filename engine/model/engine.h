@@ -41,7 +41,7 @@ struct CheckpointMeta {
 struct ParameterCounts {
   int64_t stage1 = 0;  // the generator: vision, adaptor, backbone, Stage-1 queries and heads
   int64_t critic = 0;  // LoRA, delta encoders, text embedding, LM head, refinement queries, adaptors
-  int64_t lora = 0;    // of which LoRA
+  int64_t lora = 0;    // of which LoRA (the backbone's, and the convolutions' with vision_lora_rank > 0)
   int64_t total() const { return stage1 + critic; }
 };
 

@@ -298,8 +298,7 @@ Tensor visual_tokens(Stage1Impl& s1, const CriticImpl* lora, double scale, const
 Tensor CriticVLAImpl::critic_context(const FrameBatch& in, const Tensor& stage1_ctx) {
   if (!critic_has_own_vision()) return stage1_ctx;
   const int64_t nv = cfg_.visual_tokens();
-  const double scale = 2.0;  // alpha / r with alpha = 2r
-  return torch::cat({visual_tokens(*s1, critic_.get(), scale, in.image),
+  return torch::cat({visual_tokens(*s1, critic_.get(), CriticImpl::kVisionLoraScale, in.image),
                      stage1_ctx.narrow(1, nv, stage1_ctx.size(1) - nv)},
                     1);
 }
@@ -801,6 +800,8 @@ ParameterCounts Engine::parameter_counts() const {
   for (const auto& p : impl_->model->critic_->parameters()) c.critic += p.numel();
   for (const auto& l : impl_->model->critic_->lora)
     for (const auto& p : l->parameters()) c.lora += p.numel();
+  for (const auto* v : {&impl_->model->critic_->conv_A, &impl_->model->critic_->conv_B})
+    for (const auto& p : *v) c.lora += p.numel();
   return c;
 }
 

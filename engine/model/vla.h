@@ -89,7 +89,8 @@ struct CriticImpl : torch::nn::Module {
   Mlp route_delta, speed_delta;  // DeltaAdaptor: d -> 2h -> h -> 2, SiLU (last layer zero)
   Tensor lm_w, lm_b;             // language head [vocab, d], [vocab]
   // ModelConfig::vision_lora_rank > 0: per convolution, A [rank, cin*k*k] and B [cout, rank]
-  // (zero at init); the critic's kernel is W + (alpha/r) (B A) reshaped, alpha = 2 rank.
+  // (zero at init); the critic's kernel is W + kVisionLoraScale (B A) reshaped.
+  static constexpr double kVisionLoraScale = 2.0;  // alpha / r with alpha = 2 r
   std::vector<Tensor> conv_A, conv_B;
 };
 TORCH_MODULE(Critic);

@@ -504,8 +504,14 @@ TEST(Model, VisionLoraStartsAtStage1sViewAndOnlyTheCriticsTokensMove) {
   SensorFrame f = make_frame(9);
   auto before = e->infer(f, EngineSettings{});
   ASSERT_TRUE(before) << before.message();
+  const ParameterCounts counts = e->parameter_counts();
   ASSERT_TRUE(e->impl().set_vision_lora_rank(3));
   EXPECT_EQ(e->config().vision_lora_rank, 3);
+  // Per convolution A [3, cin k k] + B [cout, 3]: 3-8-16-32 channels, kernels 5, 3, 3.
+  const int64_t conv_lora = 3 * (3 * 25 + 8) + 3 * (8 * 9 + 16) + 3 * (16 * 9 + 32);
+  EXPECT_EQ(e->parameter_counts().lora - counts.lora, conv_lora);
+  EXPECT_EQ(e->parameter_counts().critic - counts.critic, conv_lora);
+  EXPECT_EQ(e->parameter_counts().stage1, counts.stage1);
   ASSERT_TRUE(e->impl().set_vision_lora_rank(3));  // the same rank: nothing to do
   EXPECT_EQ(e->impl().set_vision_lora_rank(5).message(), "the critic already has vision LoRA of rank 3");
   auto& m = *e->impl().model;
