@@ -280,16 +280,23 @@ TEST(Trainer, TinyOverfitStage1ThenStage2LeavesStage1Alone) {
   fs::remove_all(d1), fs::remove_all(d2), fs::remove_all(o3.out_dir);
 }
 
+// One Stage-1 epoch of 32 draws into `dir`: a checkpoint for the Stage-2 option tests to start from.
+bool train_quick_stage1(const MemorySampleSource& src, const std::string& dir) {
+  TrainOptions o = base_options(Stage::Stage1, dir);
+  o.epochs = 1;
+  o.epoch_samples = 32;
+  auto r = run_training(o, src, {{"path", "memory"}}, nullptr);
+  EXPECT_TRUE(r) << r.message();
+  return static_cast<bool>(r);
+}
+
 // --gen-critique-share: the refinement reads the model's own critique for the drawn samples. Two runs
 // with the same options give the same weights; the option changes them (vs share 0); the language
 // loss still targets the annotator's text; Stage-1 stays untouched; bad values are refused.
 TEST(Trainer, GeneratedCritiqueShareIsDeterministicAndChangesTheRefinement) {
   MemorySampleSource src(samples(24, 6, true));
   const std::string d1 = fresh_dir("gc_init");
-  TrainOptions o = base_options(Stage::Stage1, d1);
-  o.epochs = 1;
-  o.epoch_samples = 32;
-  ASSERT_TRUE(run_training(o, src, {{"path", "memory"}}, nullptr));
+  ASSERT_TRUE(train_quick_stage1(src, d1));
   auto stage2 = [&](const std::string& name, double share) {
     TrainOptions o2 = base_options(Stage::Stage2, fresh_dir(name));
     o2.init = d1 + "/last.ckpt";
@@ -327,10 +334,7 @@ TEST(Trainer, GeneratedCritiqueShareIsDeterministicAndChangesTheRefinement) {
 TEST(Trainer, VisionLoraTrainsTheCriticsOwnViewAndLeavesStage1Alone) {
   MemorySampleSource src(samples(24, 6, true));
   const std::string d1 = fresh_dir("vl_init"), d2 = fresh_dir("vl_s2");
-  TrainOptions o = base_options(Stage::Stage1, d1);
-  o.epochs = 1;
-  o.epoch_samples = 32;
-  ASSERT_TRUE(run_training(o, src, {{"path", "memory"}}, nullptr));
+  ASSERT_TRUE(train_quick_stage1(src, d1));
   TrainOptions o2 = base_options(Stage::Stage2, d2);
   o2.init = d1 + "/last.ckpt";
   o2.epochs = 1;
