@@ -12,8 +12,10 @@
 //             (final norm + linear) reads the critique positions; the refinement query outputs go
 //             through the DeltaAdaptors as deltas added to A0 (A1 = A0 + dA).
 //   Implicit: the same without the critique ([... | <implicit> | A0 tokens | refinement queries]).
-// Visual and state tokens come from Stage-1's frozen encoders in both stages (no LoRA there), so a
-// critic step reuses them. Stage-1 weights live under "s1.", the critic's under "critic.".
+// Visual and state tokens come from Stage-1's frozen encoders in both stages, so a critic step
+// reuses them; with ModelConfig::vision_lora_rank > 0 the critic computes its own visual tokens
+// (LoRA on the convolutions, critic_context). Stage-1 weights live under "s1.", the critic's under
+// "critic.".
 #pragma once
 #include <torch/torch.h>
 
