@@ -1,6 +1,8 @@
 // criticvla bench engine: per-frame latency of the CriticVLA engine on one core (Stage-1 alone and
 // with one critic step), parameter counts, FLOPs per frame against the measured torch::mm rate,
 // and training samples/s for each stage.
+#include <fmt/format.h>
+
 #include <algorithm>
 #include <cstdio>
 #include <iostream>
@@ -24,6 +26,7 @@ struct EngineBenchOptions {
   std::vector<std::string> config;
   int frames = 200;
   int train_batch = 16, train_steps = 5;
+  int expect_beams = 8;  // the expected-refinement case (models whose refinement reads the decisions)
   bool train = true;
   uint64_t seed = 1;
 };
@@ -143,6 +146,12 @@ void run_engine_bench(const EngineBenchOptions& o) {
   s = {};
   s.mode = model::CriticMode::Implicit;
   cases.push_back({"stage1 + implicit critic, 1 step", s});
+  std::string expect_name = fmt::format("stage1 + critic, 1 step, expected over {} beams", o.expect_beams);
+  if (c.refine_reads == "decisions" && o.expect_beams > 0) {
+    s = {};
+    s.expect_beams = o.expect_beams;
+    cases.push_back({expect_name.c_str(), s});
+  }
   double load[3] = {0, 0, 0};
   if (getloadavg(load, 3) < 1) load[0] = -1;
   line("latency per frame, ms, over %d frames after 10 warm-up frames (load average %.2f on %u cores):", o.frames,
@@ -208,6 +217,9 @@ void add_bench_engine_command(CLI::App& app) {
   cmd->add_option("--frames", o->frames, "Frames to time per case")->check(CLI::Range(10, 100000));
   cmd->add_option("--train-batch", o->train_batch, "Batch of the training probe")->check(CLI::Range(1, 1024));
   cmd->add_option("--train-steps", o->train_steps, "Timed steps of the training probe")->check(CLI::Range(1, 1000));
+  cmd->add_option("--expect-beams", o->expect_beams,
+                  "Beams of the expected-refinement case, timed for models with refine_reads = decisions (0: skip)")
+      ->check(CLI::Range(0, model::kMaxExpectBeams));
   cmd->add_flag("!--no-train", o->train, "Skip the training probe");
   cmd->add_option("--seed", o->seed, "Seed of the weights and the synthetic frames");
   cmd->callback([o] { run_engine_bench(*o); });

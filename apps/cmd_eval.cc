@@ -22,6 +22,7 @@ void add_eval_commands(CLI::App& app) {
   struct Opts {
     std::string data, model, split = "val", decode = "constrained", gate = "off", speed_merge = "refined", route_keys;
     int64_t max_samples = 0;
+    int expect_beams = 0;
     double risk_margin = 0.0;
     double val_fraction = -1;
     int64_t seed = -1;
@@ -41,6 +42,10 @@ void add_eval_commands(CLI::App& app) {
                  "refined (default) or slower: keep the input's speed points where the refined ones are faster");
   ol->add_option("--risk-margin", o->risk_margin, "A risk is flagged only when True's logit exceeds False's by this (default 0)")
       ->check(CLI::Range(0.0, 100.0));
+  ol->add_option("--expect-beams", o->expect_beams,
+                 "Refine on the K most probable decision prefixes and average them by probability (default 0: "
+                 "the greedy critique; needs refine_reads = decisions)")
+      ->check(CLI::Range(0, model::kMaxExpectBeams));
   ol->add_option("--val-fraction", o->val_fraction, "Override the checkpoint's split fraction")->check(CLI::Range(0.0, 0.95));
   ol->add_option("--seed", o->seed, "Override the checkpoint's split seed")->check(CLI::Range(int64_t{0}, INT64_MAX));
   ol->add_option("--route-keys", o->route_keys,
@@ -53,7 +58,8 @@ void add_eval_commands(CLI::App& app) {
     auto settings = model::EngineSettings::from_map({{"decode", o->decode},
                                                      {"gate", o->gate},
                                                      {"speed_merge", o->speed_merge},
-                                                     {"risk_margin", fmt::format("{}", o->risk_margin)}});
+                                                     {"risk_margin", fmt::format("{}", o->risk_margin)},
+                                                     {"expect_beams", std::to_string(o->expect_beams)}});
     if (!settings) return fail(kExitBadInput, "--decode/--gate/--speed-merge: " + settings.message());
     std::error_code ec;
     if (!std::filesystem::is_regular_file(o->model, ec)) return fail(kExitBadInput, "--model " + o->model + ": no such file");
@@ -66,6 +72,8 @@ void add_eval_commands(CLI::App& app) {
         return fail(kExitBadInput, "--gate " + o->gate + ": " + o->model + " has an implicit critic, which writes no critique");
       settings->mode = model::CriticMode::Implicit;
     }
+    if (meta.stage == "stage2")
+      if (Status st = settings->check_for(engine->config()); !st) return fail(kExitBadInput, o->model + ": " + st.message());
     std::optional<std::regex> keys;
     if (!o->route_keys.empty()) {
       try {

@@ -1,5 +1,7 @@
 #include "engine/model/config.h"
 
+#include <fmt/format.h>
+
 #include <cmath>
 #include <sstream>
 
@@ -270,6 +272,10 @@ Result<EngineSettings> EngineSettings::from_map(const std::map<std::string, std:
         s.risk_margin = std::stod(v, &used);
         if (used != v.size() || !(s.risk_margin >= 0) || !std::isfinite(s.risk_margin))
           return bad(k, v, "a logit margin >= 0");
+      } else if (k == "expect_beams") {
+        s.expect_beams = std::stoi(v, &used);
+        if (used != v.size() || s.expect_beams < 0 || s.expect_beams > kMaxExpectBeams)
+          return bad(k, v, fmt::format("an integer in 0..{}", kMaxExpectBeams));
       } else if (k == "max_text") {
         s.max_text_tokens = std::stoi(v, &used);
         if (used != v.size() || s.max_text_tokens < 1) return bad(k, v, "a positive integer");
@@ -279,6 +285,21 @@ Result<EngineSettings> EngineSettings::from_map(const std::map<std::string, std:
     }
   }
   return s;
+}
+
+Status EngineSettings::check_for(const ModelConfig& c) const {
+  if (expect_beams < 0 || expect_beams > kMaxExpectBeams)
+    return Status::error(fmt::format("expect_beams={}: expected an integer in 0..{}", expect_beams, kMaxExpectBeams));
+  if (expect_beams == 0 || mode != CriticMode::Language) return Status::ok();
+  if (c.refine_reads != "decisions")
+    return Status::error(fmt::format("expect_beams={}: the model's refinement reads refine_reads = {} of the critique; "
+                                     "expected refinement needs one that reads the decisions only",
+                                     expect_beams, c.refine_reads));
+  if (risk_margin > 0)
+    return Status::error(fmt::format("expect_beams={} with risk_margin={}: the beams weigh the critic's own "
+                                     "probabilities, so a margin does not apply; set one of them",
+                                     expect_beams, risk_margin));
+  return Status::ok();
 }
 
 }  // namespace cvla::model

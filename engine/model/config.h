@@ -85,6 +85,10 @@ struct FlopsEstimate {
 FlopsEstimate estimate_flops(const ModelConfig& c, int text_tokens);
 
 enum class CriticMode { None, Language, Implicit };
+
+// EngineSettings::expect_beams' upper bound: above the 192 decision prefixes the critique
+// template has (2^6 risks x 3 longitudinal actions), so the whole distribution can be taken.
+inline constexpr int kMaxExpectBeams = 256;
 const char* to_string(CriticMode m);
 
 struct EngineSettings {
@@ -107,12 +111,24 @@ struct EngineSettings {
   // kept either way). Off by default (the paper drives the refined plan as it is). Why: in closed
   // loop the critic's worst mistakes are un-braking Stage-1's brakes for a pedestrian or a car.
   bool slower_speed_only = false;
+  // Expected refinement over the critic's own uncertainty: with K > 0, the refinement is run on
+  // each of the K most probable decision prefixes of the critique (beam search over the six risks
+  // and reduce / increase / maintain, template tokens forced, probabilities renormalised over the
+  // grammar's choices at each decision) and A1 is their probability-weighted mean. The critique
+  // text is still the greedy one. 0 (default, the paper): refine on the greedy critique. Needs a
+  // model whose refinement reads the decisions only (refine_reads = "decisions"); K = 1 is the
+  // greedy refinement. Why: under an L2 loss the best single plan for an uncertain decision is the
+  // mean of the plans for its outcomes, and a wrong hard "reduce speed" moves a good plan far.
+  int expect_beams = 0;
 
   // From agent/campaign settings: mode=stage1|critic|implicit, steps=K (0: Stage-1 only), noise=SIGMA,
   // noise_seed=N, decode=constrained|free, kv_cache=true|false, max_text=N, gate=off|risk,
-  // risk_margin=M, speed_merge=refined|slower. Unknown keys are
-  // left alone (the agent has its own); bad values -> one-line error.
+  // risk_margin=M, speed_merge=refined|slower, expect_beams=K. Unknown keys are left alone (the
+  // agent has its own); bad values -> one-line error.
   static Result<EngineSettings> from_map(const std::map<std::string, std::string>& kv);
+  // The combinations a model cannot run, as a one-line error: expect_beams with a refinement that
+  // reads the whole critique, or together with risk_margin (the beams score the raw decisions).
+  Status check_for(const ModelConfig& c) const;
 };
 
 struct EngineOutput {

@@ -51,7 +51,7 @@ class ModelAgent : public Agent {
     const std::string me = name();
     static const char* known[] = {"model",      "mode",  "steps", "noise",      "noise_seed",      "decode", "kv_cache",
                                   "max_text",   "gate",  "risk_margin",  "speed_merge", "plan_every", "creep", "speed",
-                                  "checkpoint", "checkpoint_epoch"};
+                                  "checkpoint", "checkpoint_epoch", "expect_beams"};
     std::map<std::string, std::string> engine_keys;
     for (const auto& [k, v] : ctx.settings) {
       if (std::find_if(std::begin(known), std::end(known), [&](const char* n) { return k == n; }) == std::end(known))
@@ -135,6 +135,8 @@ class ModelAgent : public Agent {
         return Status::error(fmt::format("{}: checkpoint {} has {} critic; run it with agent.mode={}", me, path,
                                          implicit_ckpt ? "an implicit" : "a language", implicit_ckpt ? "implicit" : "critic"));
     }
+    if (Status st = settings_.check_for(e->config()); !st)
+      return Status::error(fmt::format("{}: checkpoint {}: {}", me, path, st.message()));
     engine_ = std::make_unique<Engine>(std::move(*e));
     model_path_ = path;
     last_.reset();

@@ -27,6 +27,9 @@
 //   risk_margin logit margin a risk's True needs over False (default 0)
 //   speed_merge refined | slower: with slower the critic may slow the plan, never speed it up
 //               (EngineSettings::slower_speed_only; default refined, the paper's)
+//   expect_beams K: A1 = the probability-weighted mean of the refinements of the K most probable
+//               decision prefixes (EngineSettings::expect_beams; default 0: the greedy critique's;
+//               needs a model with refine_reads = decisions)
 //   plan_every  run the engine every N agent steps, 1..20 (default 2)
 //   creep       on | off: the controller's deadlock creep (default on)
 //   speed       cap on the driven speed, m/s (default none): speed points scaled towards the ego

@@ -12,6 +12,7 @@
 #include <cmath>
 #include <fstream>
 #include <limits>
+#include <map>
 #include <random>
 #include <sstream>
 
@@ -757,8 +758,167 @@ PlanBatch Engine::Impl::critic_step(const Tensor& ctx, const PlanBatch& a0, cons
   const bool keep_a0 = s.gate_on_risk && text.find("=True") == std::string::npos;
   if (critique) *critique = std::move(text);
   if (keep_a0) return a0;
+  if (s.expect_beams > 0) {
+    const int64_t P = prefix.size(1);
+    if (!s.kv_cache) {  // the beams share one cache of the prefix
+      cache.init(cfg, 1, P + max_text + 2 + na);
+      (void)m.backbone(w, prefix, &cache, causal_mask(P));
+    }
+    cache.len = P;
+    return finish(expected_refinement(cache, P, a0, decision_beams(cache, P, s.expect_beams, max_text)));
+  }
   Tensor h = run(true);
   return finish(m.refine_from(m.final_norm(h.narrow(1, h.size(1) - na, na)), a0));
+}
+
+namespace {
+
+// A cache whose `rows` batch rows are all `one`'s (batch 1) first `len` positions, capacity kept.
+KVCache repeat_cache(const KVCache& one, int64_t rows) {
+  KVCache c;
+  for (size_t l = 0; l < one.k.size(); ++l) {
+    c.k.push_back(one.k[l].expand({rows, -1, -1, -1}).clone());
+    c.v.push_back(one.v[l].expand({rows, -1, -1, -1}).clone());
+  }
+  c.len = one.len;
+  return c;
+}
+
+// The first `rows` batch rows of `c` (views: writes go to `c`).
+KVCache first_rows(KVCache& c, int64_t rows) {
+  KVCache v;
+  for (size_t l = 0; l < c.k.size(); ++l) {
+    v.k.push_back(c.k[l].narrow(0, 0, rows));
+    v.v.push_back(c.v[l].narrow(0, 0, rows));
+  }
+  v.len = c.len;
+  return v;
+}
+
+// Indices of `seqs` grouped by length (ascending length, then index), so each group is one batch.
+template <typename Seq>
+std::vector<std::vector<size_t>> by_length(const std::vector<Seq>& seqs, const std::vector<int>& (*ids)(const Seq&)) {
+  std::map<size_t, std::vector<size_t>> g;
+  for (size_t i = 0; i < seqs.size(); ++i) g[ids(seqs[i]).size()].push_back(i);
+  std::vector<std::vector<size_t>> out;
+  for (auto& [len, v] : g) out.push_back(std::move(v));
+  return out;
+}
+
+}  // namespace
+
+Tensor Engine::Impl::run_after_prefix(KVCache& beams_cache, int64_t P, const std::vector<const std::vector<int>*>& rows,
+                                      bool with_queries) {
+  auto& m = *model;
+  const int64_t B = static_cast<int64_t>(rows.size()), n_text = static_cast<int64_t>(rows[0]->size());
+  std::vector<int64_t> flat;
+  for (const auto* r : rows) flat.insert(flat.end(), r->begin(), r->end());
+  Tensor idt = torch::from_blob(flat.data(), {B, n_text}, torch::kLong);
+  Tensor x = m.text_embed(idt, 0);
+  if (with_queries) x = torch::cat({x, m.critic_->refine_queries.unsqueeze(0).expand({B, -1, -1})}, 1);
+  KVCache view = first_rows(beams_cache, B);
+  view.len = P;
+  return m.backbone(merged_weights(), x, &view, causal_mask(x.size(1), P));
+}
+
+std::vector<Engine::Impl::DecisionBeam> Engine::Impl::decision_beams(KVCache& cache, int64_t P, int beams,
+                                                                     int max_text) {
+  auto& m = *model;
+  struct Live {
+    DecisionBeam b;
+    CritiqueGrammar g;
+  };
+  cache.len = P;
+  // Every live beam re-runs its text (a few dozen tokens) after the cached prefix, one batch per
+  // text length (the template keeps them in step, so one batch per decision).
+  KVCache rows = repeat_cache(cache, beams);
+  std::vector<Live> live(1), done;
+  live[0].b.ids.push_back(Tokenizer::kBos);
+  (void)live[0].g.advance(Tokenizer::kBos);
+  while (!live.empty()) {
+    std::vector<Live> open;  // beams at a decision
+    std::vector<CritiqueGrammar::Next> at;
+    for (auto& x : live) {
+      auto n = x.g.next();
+      while (n.forced >= 0 && n.forced != Tokenizer::kEos) {
+        x.b.ids.push_back(n.forced);
+        (void)x.g.advance(n.forced);
+        n = x.g.next();
+      }
+      // Complete: the next token would be the first number (or the end, or over the text cap).
+      const bool at_number = std::any_of(n.allowed.begin(), n.allowed.end(), is_digit_token);
+      if (n.done || n.forced == Tokenizer::kEos || at_number || n.allowed.empty() ||
+          static_cast<int>(x.b.ids.size()) - 1 >= max_text) {
+        done.push_back(std::move(x));
+      } else {
+        open.push_back(std::move(x));
+        at.push_back(n);
+      }
+    }
+    std::vector<Live> next;
+    static const auto ids_of = +[](const Live& x) -> const std::vector<int>& { return x.b.ids; };
+    for (const auto& group : by_length(open, ids_of)) {
+      std::vector<const std::vector<int>*> ids;
+      for (size_t i : group) ids.push_back(&open[i].b.ids);
+      Tensor h = run_after_prefix(rows, P, ids, false);
+      const int64_t n = h.size(1);
+      Tensor logits = m.lm_logits(h.narrow(1, n - 1, 1)).reshape({h.size(0), cfg.vocab_size}).to(torch::kDouble).contiguous();
+      for (size_t gi = 0; gi < group.size(); ++gi) {
+        const Live& x = open[group[gi]];
+        const auto& allowed = at[group[gi]].allowed;
+        const double* lp = logits.data_ptr<double>() + static_cast<int64_t>(gi) * cfg.vocab_size;
+        double mx = -std::numeric_limits<double>::infinity(), sum = 0;
+        for (int t : allowed) mx = std::max(mx, lp[t]);
+        for (int t : allowed) sum += std::exp(lp[t] - mx);
+        const double lse = mx + std::log(sum);
+        for (int t : allowed) {
+          Live c = x;
+          c.b.ids.push_back(t);
+          (void)c.g.advance(t);
+          c.b.logp += lp[t] - lse;
+          next.push_back(std::move(c));
+        }
+      }
+    }
+    // Ties keep the order children were made in: the grammar's token order within a parent.
+    std::stable_sort(next.begin(), next.end(), [](const Live& a, const Live& b) { return a.b.logp > b.b.logp; });
+    if (static_cast<int>(next.size()) > beams) next.resize(static_cast<size_t>(beams));
+    live = std::move(next);
+  }
+  std::stable_sort(done.begin(), done.end(), [](const Live& a, const Live& b) { return a.b.logp > b.b.logp; });
+  if (static_cast<int>(done.size()) > beams) done.resize(static_cast<size_t>(beams));
+  std::vector<DecisionBeam> out;
+  for (auto& x : done) out.push_back(std::move(x.b));
+  return out;
+}
+
+PlanBatch Engine::Impl::expected_refinement(KVCache& cache, int64_t P, const PlanBatch& a0,
+                                            const std::vector<DecisionBeam>& beams) {
+  auto& m = *model;
+  const int64_t na = kRoutePoints + kSpeedPoints;
+  double mx = -std::numeric_limits<double>::infinity(), sum = 0;
+  for (const auto& b : beams) mx = std::max(mx, b.logp);
+  for (const auto& b : beams) sum += std::exp(b.logp - mx);
+  cache.len = P;
+  KVCache rows = repeat_cache(cache, static_cast<int64_t>(beams.size()));
+  PlanBatch mean{torch::zeros_like(a0.route), torch::zeros_like(a0.speed)};
+  static const auto ids_of = +[](const DecisionBeam& b) -> const std::vector<int>& { return b.ids; };
+  for (const auto& group : by_length(beams, ids_of)) {
+    std::vector<const std::vector<int>*> ids;
+    std::vector<double> w;
+    for (size_t i : group) {
+      ids.push_back(&beams[i].ids);
+      w.push_back(std::exp(beams[i].logp - mx) / sum);
+    }
+    const int64_t B = static_cast<int64_t>(group.size());
+    Tensor h = run_after_prefix(rows, P, ids, true);
+    PlanBatch a0b{a0.route.expand({B, -1, -1}), a0.speed.expand({B, -1, -1})};
+    PlanBatch r = m.refine_from(m.final_norm(h.narrow(1, h.size(1) - na, na)), a0b);
+    Tensor wt = torch::tensor(w, torch::kDouble).to(torch::kFloat).view({B, 1, 1});
+    mean.route.add_((r.route * wt).sum(0, true));
+    mean.speed.add_((r.speed * wt).sum(0, true));
+  }
+  return mean;
 }
 
 Engine::Engine(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
@@ -809,6 +969,7 @@ Result<EngineOutput> Engine::infer(const SensorFrame& frame, const EngineSetting
   using clk = std::chrono::steady_clock;
   use_one_thread();
   if (settings.refine_steps < 1) return Status::error("engine: refine_steps must be >= 1");
+  if (Status st = settings.check_for(impl_->cfg); !st) return Status::error("engine: " + st.message());
   try {
     c10::InferenceMode guard;
     auto t0 = clk::now();

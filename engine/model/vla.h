@@ -213,6 +213,27 @@ struct Engine::Impl {
   PlanBatch critic_step(const Tensor& ctx, const PlanBatch& a0, const EngineSettings& s,
                         std::string* critique, bool* well_formed, int* steps, int* tokens,
                         DecodeTrace* trace = nullptr);
+  // EngineSettings::expect_beams. A decision prefix of a critique: ids BOS .. the last token
+  // before its first number (all the refinement reads with refine_reads = "decisions"), and its
+  // log-probability under the critic: the sum over its decisions of log-softmax over the grammar's
+  // choices there (template tokens are forced, so they add nothing).
+  struct DecisionBeam {
+    std::vector<int> ids;
+    double logp = 0;
+  };
+  // The `beams` most probable decision prefixes (beam search, width `beams`), most probable first;
+  // ties keep the grammar's token order, so one beam is the greedy critique's decisions. `cache`
+  // holds the critic prefix (context, <critic>, A0 tokens) in its first `prefix_len` positions and
+  // room for the text and the queries after it; it is left with len = prefix_len.
+  std::vector<DecisionBeam> decision_beams(KVCache& cache, int64_t prefix_len, int beams, int max_text);
+  // The refinement of A0 reading each beam's prefix, averaged with weights softmax(logp).
+  PlanBatch expected_refinement(KVCache& cache, int64_t prefix_len, const PlanBatch& a0,
+                                const std::vector<DecisionBeam>& beams);
+  // The backbone over equal-length `rows` of text ids (BOS ..) after the critic prefix cached in
+  // every row of `beams_cache` (batch >= rows), with the refinement queries after them when asked;
+  // hidden states [rows, n, d]. The cache's len is not changed.
+  Tensor run_after_prefix(KVCache& beams_cache, int64_t prefix_len, const std::vector<const std::vector<int>*>& rows,
+                          bool with_queries);
   // Single-frame context tensor [1, N, d] and the frame batch it came from.
   Result<FrameBatch> frame_input(const SensorFrame& f) const;
   const std::vector<LayerWeights>& merged_weights();  // cached until any weight changes

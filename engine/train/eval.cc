@@ -41,6 +41,7 @@ nlohmann::json OpenLoopReport::to_json() const {
                         {"samples", samples},  {"routes", routes},     {"waypoint_l2", kinds_j},
                         {"seconds", seconds}};
   if (implicit) out["critique"] = "n/a (implicit critic)";
+  if (critic && !implicit) out["expect_beams"] = expect_beams;
   if (critic && !implicit) {
     nlohmann::json r = nlohmann::json::object();
     for (int i = 0; i < 6; ++i) {
@@ -63,6 +64,9 @@ std::string OpenLoopReport::to_text() const {
   s += "waypoint L2 error vs the expert (m, mean over points and samples; baseline = straight ahead at the "
        "current speed):\n";
   const bool oracle = critic && !implicit;
+  if (oracle && expect_beams > 0)
+    s += fmt::format("refined A1 = the probability-weighted mean over the {} most probable decision prefixes "
+                     "(--expect-beams)\n", expect_beams);
   if (critic)
     s += fmt::format("  {:<5} {:>7}  {:>13} {:>7}  {:>13} {:>7}  {:>13} {:>7}  {:>14} {:>7}{}\n", "kind", "samples",
                      "stage1 A0 route", "speed", "input A0 route", "speed", "refined route", "speed", "baseline route",
@@ -114,8 +118,11 @@ Result<OpenLoopReport> evaluate_open_loop(model::Engine& engine, const criticdri
   OpenLoopReport rep;
   rep.critic = critic;
   rep.implicit = critic && settings.mode == model::CriticMode::Implicit;
+  rep.expect_beams = rep.implicit ? 0 : settings.expect_beams;
   model::EngineSettings s = settings;
   s.mode = rep.implicit ? model::CriticMode::Implicit : model::CriticMode::Language;
+  if (critic)
+    if (Status st = s.check_for(engine.config()); !st) return Status::error("eval: " + st.message());
   auto& impl = engine.impl();
   auto& m = *impl.model;
   std::array<std::array<double, 10>, 4> acc{};  // per kind: stage1, input, refined, baseline, oracle (route, speed)

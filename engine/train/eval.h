@@ -55,6 +55,7 @@ struct OpenLoopReport {
   std::array<KindEval, 4> kinds;       // gt, mgs, epas, all
   std::array<RiskCounts, 6> risks;     // collision, speed, direction, pedestrian, stop_sign, traffic_light
   int64_t critiques = 0, well_formed = 0, parsed = 0;  // generated; parsed = risk line readable
+  int expect_beams = 0;  // EngineSettings::expect_beams the refinement ran with (0: the greedy critique)
   double seconds = 0;
   nlohmann::json to_json() const;
   std::string to_text() const;

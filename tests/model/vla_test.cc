@@ -5,6 +5,7 @@
 #include <cstdio>
 #include <fstream>
 #include <random>
+#include <set>
 
 #include <time.h>
 
@@ -414,6 +415,129 @@ TEST(Model, RefineReadsDecisionsHidesTheCritiqueFromItsFirstNumberOn) {
   EXPECT_EQ(Tokenizer::get().piece(ids[static_cast<size_t>(vis) - 1]), " reduce speed from ");
   EXPECT_EQ(Tokenizer::get().piece(ids[static_cast<size_t>(vis)]), "7");
   EXPECT_EQ(refine_visible_text(ids, small_config()), static_cast<int64_t>(ids.size()));
+}
+
+// EngineSettings::expect_beams: the beams are the critique's decision prefixes with their
+// probabilities (all 192 of them sum to 1), one beam is the greedy refinement, and the expected
+// refinement equals the probability-weighted mean of the teacher-forced refinements (the training
+// path) of the same prefixes.
+TEST(Model, ExpectedRefinementIsTheProbabilityWeightedMeanOverDecisionPrefixes) {
+  ModelConfig cfg = small_config();
+  cfg.refine_reads = "decisions";
+  auto e = Engine::create(cfg, 6);
+  ASSERT_TRUE(e);
+  randomize_lora(*e, 0.2);
+  randomize_delta_adaptors(*e);
+  {
+    torch::NoGradGuard ng;
+    e->impl().model->critic_->lm_w.normal_(0.0, 0.3);  // decisions neither certain nor uniform
+  }
+  auto& impl = e->impl();
+  auto& m = *impl.model;
+  const int digit = Tokenizer::get().id("0");
+  auto diff = [](const PlanBatch& a, const PlanBatch& b) {
+    return std::max((a.route - b.route).abs().max().item<float>(), (a.speed - b.speed).abs().max().item<float>());
+  };
+  for (uint64_t seed : {1, 2, 3}) {
+    SCOPED_TRACE(seed);
+    SensorFrame f = make_frame(seed);
+    c10::InferenceMode guard;
+    auto in = impl.frame_input(f);
+    ASSERT_TRUE(in);
+    Tensor ctx = m.encode_context(*in);
+    PlanBatch a0 = m.stage1(ctx);
+    EngineSettings greedy;
+    DecodeTrace trace;
+    std::string text;
+    PlanBatch rg = impl.critic_step(ctx, a0, greedy, &text, nullptr, nullptr, nullptr, &trace);
+
+    // The exhaustive beam: every decision prefix once, most probable first, probabilities sum to 1.
+    Tensor prefix = torch::cat({ctx, m.critic_->tok_emb.narrow(0, Tokenizer::kCriticPrompt, 1).unsqueeze(0),
+                                m.a0_tokens(a0)},
+                               1);
+    const int64_t P = prefix.size(1);
+    KVCache cache;
+    cache.init(cfg, 1, P + cfg.max_text_tokens + 2 + kRoutePoints + kSpeedPoints);
+    (void)m.backbone(impl.merged_weights(), prefix, &cache, causal_mask(P));
+    auto all = impl.decision_beams(cache, P, kMaxExpectBeams, cfg.max_text_tokens);
+    EXPECT_EQ(cache.len, P);
+    ASSERT_EQ(all.size(), 192u);  // 2^6 risk decisions x reduce / increase / maintain
+    double total = 0;
+    std::set<std::vector<int>> distinct;
+    for (size_t i = 0; i < all.size(); ++i) {
+      total += std::exp(all[i].logp);
+      distinct.insert(all[i].ids);
+      if (i) {
+        EXPECT_GE(all[i - 1].logp, all[i].logp);
+      }
+      EXPECT_EQ(refine_visible_text(all[i].ids, cfg), static_cast<int64_t>(all[i].ids.size()));
+    }
+    EXPECT_NEAR(total, 1.0, 1e-9);
+    EXPECT_EQ(distinct.size(), all.size());
+    EXPECT_GT(std::exp(all[0].logp), 0.0);
+    EXPECT_LT(std::exp(all[0].logp), 0.9);  // the test needs uncertain decisions
+
+    // One beam: the greedy critique's decisions, and the greedy refinement.
+    auto one = impl.decision_beams(cache, P, 1, cfg.max_text_tokens);
+    ASSERT_EQ(one.size(), 1u);
+    const int64_t vis = refine_visible_text(trace.ids, cfg);
+    EXPECT_EQ(one[0].ids, std::vector<int>(trace.ids.begin(), trace.ids.begin() + vis));
+    EXPECT_EQ(one[0].ids, all[0].ids);
+    EngineSettings s1;
+    s1.expect_beams = 1;
+    std::string text1;
+    EXPECT_LT(diff(impl.critic_step(ctx, a0, s1, &text1, nullptr, nullptr, nullptr), rg), 1e-5f);
+    EXPECT_EQ(text1, text);  // the critique text stays the greedy one
+
+    // K beams: the weighted mean of the teacher-forced refinements of the K best prefixes.
+    for (int K : {4, 192}) {
+      EngineSettings sk;
+      sk.expect_beams = K;
+      PlanBatch got = impl.critic_step(ctx, a0, sk, nullptr, nullptr, nullptr, nullptr);
+      sk.kv_cache = false;
+      EXPECT_LT(diff(impl.critic_step(ctx, a0, sk, nullptr, nullptr, nullptr, nullptr), got), 1e-5f) << K;
+      double z = 0;
+      for (int k = 0; k < K; ++k) z += std::exp(all[static_cast<size_t>(k)].logp);
+      PlanBatch want{torch::zeros_like(a0.route), torch::zeros_like(a0.speed)};
+      for (int k = 0; k < K; ++k) {
+        std::vector<int64_t> ids(all[static_cast<size_t>(k)].ids.begin(), all[static_cast<size_t>(k)].ids.end());
+        ids.push_back(digit);  // hidden from the refinement, as is all after it
+        ids.push_back(Tokenizer::kEos);
+        TextBatch tb{torch::tensor(ids).unsqueeze(0), torch::tensor(std::vector<int64_t>{static_cast<int64_t>(ids.size())})};
+        PlanBatch r = m.critic(ctx, a0, &tb, CriticMode::Language).refined;
+        const double w = std::exp(all[static_cast<size_t>(k)].logp) / z;
+        want.route.add_(r.route, w);
+        want.speed.add_(r.speed, w);
+      }
+      EXPECT_LT(diff(got, want), 1e-4f) << K;
+      EXPECT_GT(diff(got, rg), 1e-4f) << K;  // and it is not the greedy refinement
+    }
+  }
+}
+
+TEST(Model, ExpectBeamsIsCheckedAgainstTheModelAndTheOtherSettings) {
+  for (const char* bad : {"-1", "x", "257", "2.5"}) EXPECT_FALSE(EngineSettings::from_map({{"expect_beams", bad}})) << bad;
+  auto ok = EngineSettings::from_map({{"expect_beams", "8"}});
+  ASSERT_TRUE(ok);
+  EXPECT_EQ(ok->expect_beams, 8);
+  ModelConfig all = small_config(), dec = small_config();
+  dec.refine_reads = "decisions";
+  EXPECT_TRUE(ok->check_for(dec));
+  Status st = ok->check_for(all);
+  ASSERT_FALSE(st);
+  EXPECT_NE(st.message().find("refine_reads = all"), std::string::npos) << st.message();
+  EXPECT_EQ(st.message().find('\n'), std::string::npos);
+  EngineSettings with_margin = *ok;
+  with_margin.risk_margin = 1.0;
+  EXPECT_FALSE(with_margin.check_for(dec));
+  EngineSettings stage1 = *ok;
+  stage1.mode = CriticMode::None;  // nothing to refine: any model
+  EXPECT_TRUE(stage1.check_for(all));
+  auto e = Engine::create(all, 3);
+  ASSERT_TRUE(e);
+  auto r = e->infer(make_frame(1), *ok);
+  ASSERT_FALSE(r);
+  EXPECT_NE(r.message().find("expect_beams"), std::string::npos) << r.message();
 }
 
 TEST(Model, PaddingInABatchChangesNothing) {
