@@ -137,6 +137,25 @@ TEST(TrainCli, Stage1TrainsResumesAndEvalPrintsAllSections) {
   CliRun dd = run_cli("route run --suite smoke --route 0 --agent criticvla --seed 1 --set agent.model=" + dir +
                       "/s2d/last.ckpt --set agent.plan_every=4 --set sim.max_ticks=40 --json");
   EXPECT_EQ(dd.code, 0) << dd.err;
+  // agent.expect_beams / eval --expect-beams: the expected refinement, for a model whose
+  // refinement reads the decisions; with one that reads all, or a bad K: exit 2, one line.
+  EXPECT_EQ(run_cli("route run --suite smoke --route 0 --agent criticvla --seed 1 --set agent.model=" + dir +
+                    "/s2d/last.ckpt --set agent.expect_beams=4 --set agent.plan_every=4 --set sim.max_ticks=40 --json")
+                .code,
+            0);
+  CliRun eb = run_cli("eval open-loop --data synthetic:36 --model " + dir + "/s2d/last.ckpt --expect-beams 4 --json");
+  ASSERT_EQ(eb.code, 0) << eb.err;
+  EXPECT_EQ(nlohmann::json::parse(eb.out)["expect_beams"], 4);
+  CliRun eb_all = run_cli("eval open-loop --data synthetic:36 --model " + dir + "/s2/last.ckpt --expect-beams 4");
+  EXPECT_EQ(eb_all.code, 2);
+  EXPECT_NE(eb_all.err.find("expected refinement needs one that reads the decisions only"), std::string::npos)
+      << eb_all.err;
+  EXPECT_EQ(std::count(eb_all.err.begin(), eb_all.err.end(), '\n'), 1) << eb_all.err;
+  CliRun db_all = run_cli("route run --suite smoke --route 0 --agent criticvla --set agent.model=" + dir +
+                          "/s2/last.ckpt --set agent.expect_beams=4");
+  EXPECT_EQ(db_all.code, 2);
+  EXPECT_NE(db_all.err.find("refine_reads = all"), std::string::npos) << db_all.err;
+  EXPECT_EQ(run_cli("eval open-loop --data synthetic:36 --model " + dir + "/s2d/last.ckpt --expect-beams 300").code, 2);
   CliRun bad_reads = run_cli("train stage2 --data synthetic:36 --init " + dir + "/last.ckpt --out " + dir +
                              "/s2x --refine-reads numbers");
   EXPECT_EQ(bad_reads.code, 2);
