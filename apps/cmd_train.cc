@@ -107,6 +107,9 @@ void add_common(CLI::App* c, TrainCli& o) {
   c->add_option("--clip", t.clip, "Gradient-norm clip (default 0.3)")->check(CLI::Range(1e-6, 1e6));
   c->add_option("--w-route", t.w_route, "Loss weight of SmoothL1(route) (default 1)")->check(CLI::Range(0.0, 1e6));
   c->add_option("--w-speed", t.w_speed, "Loss weight of SmoothL1(speed) (default 1)")->check(CLI::Range(0.0, 1e6));
+  c->add_option("--smooth-l1-beta", t.smooth_l1_beta,
+                "SmoothL1's beta in m for route and speed: quadratic below, linear above (default 1, torch's)")
+      ->check(CLI::Range(1e-4, 100.0));
   c->add_option("--seed", t.seed, "Seed: initial weights, split, sampling, augmentation (default 1)");
   c->add_option("--val-fraction", t.val_fraction,
                  "Share of routes held out (default 0.1; a dataset file's own split is used unless --resplit)")

@@ -404,8 +404,9 @@ CriticForward CriticVLAImpl::critic(const Tensor& ctx, const PlanBatch& a0, cons
 
 Losses stage1_loss(const PlanBatch& pred, const PlanBatch& gt, const LossWeights& w) {
   Losses l;
-  l.route = F::smooth_l1_loss(pred.route, gt.route);
-  l.speed = F::smooth_l1_loss(pred.speed, gt.speed);
+  // beta goes as its own argument: libtorch 1.13's functional ignores SmoothL1LossFuncOptions::beta.
+  l.route = F::smooth_l1_loss(pred.route, gt.route, {}, w.smooth_l1_beta);
+  l.speed = F::smooth_l1_loss(pred.speed, gt.speed, {}, w.smooth_l1_beta);
   l.lang = torch::zeros({});
   l.total = w.route * l.route + w.speed * l.speed;
   return l;
@@ -413,8 +414,8 @@ Losses stage1_loss(const PlanBatch& pred, const PlanBatch& gt, const LossWeights
 
 Losses critic_loss(const CriticForward& out, const TextBatch* text, const PlanBatch& gt, const LossWeights& w) {
   Losses l;
-  l.route = F::smooth_l1_loss(out.refined.route, gt.route);
-  l.speed = F::smooth_l1_loss(out.refined.speed, gt.speed);
+  l.route = F::smooth_l1_loss(out.refined.route, gt.route, {}, w.smooth_l1_beta);
+  l.speed = F::smooth_l1_loss(out.refined.speed, gt.speed, {}, w.smooth_l1_beta);
   if (out.logits.defined() && text) {
     const int64_t B = text->ids.size(0), L = text->ids.size(1), V = out.logits.size(2);
     Tensor tgt = torch::cat({text->ids.narrow(1, 1, L - 1), torch::full({B, 1}, -100, torch::kLong)}, 1);

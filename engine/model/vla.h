@@ -120,6 +120,9 @@ struct CriticForward {
 
 struct LossWeights {
   double lang = 1.0, route = 1.0, speed = 1.0;
+  // SmoothL1's beta (m): quadratic for errors below it, linear above. 1 (torch's default) makes
+  // every error of a few decimetres quadratic, so centimetre errors get almost no gradient.
+  double smooth_l1_beta = 1.0;
 };
 struct Losses {
   Tensor total, lang, route, speed;

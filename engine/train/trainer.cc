@@ -90,6 +90,7 @@ nlohmann::json result_options(const TrainOptions& o) {
                         {"max_shift_y", o.augment.max_shift_y}}},
                       {"config", o.config},
                       {"split", o.val_of ? o.split_name : std::string("route_key")}};
+  if (o.smooth_l1_beta != 1.0) j["smooth_l1_beta"] = o.smooth_l1_beta;  // absent: 1 (runs before this option resume)
   if (o.held_out) j["held_out"] = o.held_out_name;  // absent: none (runs before this option resume)
   if (o.stage == Stage::Stage2) {
     j["mix"] = to_string(o.mix);
@@ -226,7 +227,7 @@ class Loop {
     auto b = build_batch(src, idx, config(), stage2(), &o_.augment, o_.seed, epoch, draw0);
     if (!b) return b.status();
     auto& m = model();
-    model::LossWeights w{o_.w_lang, o_.w_route, o_.w_speed};
+    model::LossWeights w{o_.w_lang, o_.w_route, o_.w_speed, o_.smooth_l1_beta};
     model::Losses l;
     if (stage2()) {
       Tensor ctx;
@@ -279,7 +280,7 @@ class Loop {
   Result<nlohmann::json> validate(const SampleSource& src, const std::vector<int64_t>& idx) {
     torch::NoGradGuard ng;
     auto& m = model();
-    model::LossWeights w{o_.w_lang, o_.w_route, o_.w_speed};
+    model::LossWeights w{o_.w_lang, o_.w_route, o_.w_speed, o_.smooth_l1_beta};
     double loss = 0, route = 0, speed = 0, a0_route = 0, a0_speed = 0;
     int64_t correct = 0, tokens = 0, n = 0;
     const int64_t chunk = 64;
@@ -467,6 +468,7 @@ Status check_options(const TrainOptions& o) {
   if (!(o.warmup >= 0 && o.warmup < 1)) return Status::error("--warmup: must be in [0, 1)");
   if (!(o.clip > 0)) return Status::error("--clip: must be > 0");
   if (o.w_lang < 0 || o.w_route < 0 || o.w_speed < 0) return Status::error("loss weights must be >= 0");
+  if (!(o.smooth_l1_beta > 0) || !std::isfinite(o.smooth_l1_beta)) return Status::error("--smooth-l1-beta: must be > 0");
   if (!(o.gen_critique_share >= 0 && o.gen_critique_share <= 1))
     return Status::error("--gen-critique-share must be in [0, 1]");
   if (o.gen_critique_share > 0 && (o.stage != Stage::Stage2 || o.implicit_critic))

@@ -91,6 +91,7 @@ struct TrainOptions {
   double warmup = 0.05;        // share of all steps spent warming up
   double clip = 0.3;           // gradient-norm clip
   double w_lang = 1.0, w_route = 1.0, w_speed = 1.0;
+  double smooth_l1_beta = 1.0;  // model::LossWeights::smooth_l1_beta (route and speed losses)
   uint64_t seed = 1;           // weights (Stage-1), split, draws, augmentation
   double val_fraction = 0.1;   // share of routes held out (data_split.h), unless val_of is set
   // When set, the split to use instead (true = validation), e.g. the one a dataset file records

@@ -111,6 +111,32 @@ TEST(Model, ShapesOfEveryPass) {
   EXPECT_GT(r->rough.route[19].x(), r->rough.route[0].x());
 }
 
+// LossWeights::smooth_l1_beta: per coordinate 0.5 e^2 / beta below beta, |e| - 0.5 beta above,
+// averaged; the same for Stage-1's loss and the critic's.
+TEST(Model, SmoothL1BetaIsQuadraticBelowItAndLinearAbove) {
+  Plan pred, gt;
+  for (int i = 0; i < kRoutePoints; ++i) pred.route[static_cast<size_t>(i)] = Vec2(i + 1.0, 0.0), gt.route[static_cast<size_t>(i)] = pred.route[static_cast<size_t>(i)];
+  for (int i = 0; i < kSpeedPoints; ++i) pred.speed[static_cast<size_t>(i)] = Vec2(i + 1.0, 0.0), gt.speed[static_cast<size_t>(i)] = pred.speed[static_cast<size_t>(i)];
+  pred.route[0].x() += 0.05;  // below beta = 0.1
+  pred.route[1].y() -= 0.3;   // above it
+  pred.speed[2].x() += 0.09;  // just below
+  pred.speed[3].x() -= 0.11;  // just above
+  PlanBatch p = make_plan_batch({pred}), g = make_plan_batch({gt});
+  LossWeights w;
+  w.smooth_l1_beta = 0.1;
+  auto l = stage1_loss(p, g, w);
+  const double n_route = kRoutePoints * 2, n_speed = kSpeedPoints * 2;
+  EXPECT_NEAR(l.route.item<double>(), (0.5 * 0.05 * 0.05 / 0.1 + (0.3 - 0.05)) / n_route, 1e-6);
+  EXPECT_NEAR(l.speed.item<double>(), (0.5 * 0.09 * 0.09 / 0.1 + (0.11 - 0.05)) / n_speed, 1e-6);
+  auto d = stage1_loss(p, g);  // beta 1: all four quadratic
+  EXPECT_NEAR(d.route.item<double>(), 0.5 * (0.05 * 0.05 + 0.3 * 0.3) / n_route, 1e-6);
+  CriticForward out;
+  out.refined = p;
+  auto c = critic_loss(out, nullptr, g, w);
+  EXPECT_NEAR(c.route.item<double>(), l.route.item<double>(), 1e-9);
+  EXPECT_NEAR(c.speed.item<double>(), l.speed.item<double>(), 1e-9);
+}
+
 TEST(Model, FastImageResizeEqualsTheGenericPath) {
   ModelConfig c = small_config();
   for (auto [w, h] : {std::pair{256, 128}, std::pair{64, 32}, std::pair{128, 96}}) {

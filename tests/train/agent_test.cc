@@ -156,6 +156,26 @@ TEST(TrainCli, Stage1TrainsResumesAndEvalPrintsAllSections) {
   EXPECT_EQ(db_all.code, 2);
   EXPECT_NE(db_all.err.find("refine_reads = all"), std::string::npos) << db_all.err;
   EXPECT_EQ(run_cli("eval open-loop --data synthetic:36 --model " + dir + "/s2d/last.ckpt --expect-beams 300").code, 2);
+  // --smooth-l1-beta: recorded in the manifest's training options (absent at the default 1).
+  CliRun sb = run_cli("train stage2 --data synthetic:36 --init " + dir + "/s2d/last.ckpt --out " + dir +
+                      "/s2b --epochs 1 --batch 8 --mix base --smooth-l1-beta 0.1");
+  ASSERT_EQ(sb.code, 0) << sb.err;
+  for (const char* run : {"/s2b", "/s2d"}) {
+    std::ifstream f(dir + run + "/last.ckpt");
+    std::string magic, header;
+    std::getline(f, magic);
+    std::getline(f, header);
+    auto opts = nlohmann::json::parse(header)["manifest"]["train_options"];
+    if (std::string(run) == "/s2b") {
+      EXPECT_DOUBLE_EQ(opts.value("smooth_l1_beta", 0.0), 0.1) << opts.dump();
+    } else {
+      EXPECT_FALSE(opts.contains("smooth_l1_beta")) << opts.dump();
+    }
+  }
+  CliRun bad_beta = run_cli("train stage2 --data synthetic:36 --init " + dir + "/last.ckpt --out " + dir +
+                            "/s2x --smooth-l1-beta 0");
+  EXPECT_EQ(bad_beta.code, 2);
+  EXPECT_NE(bad_beta.err.find("--smooth-l1-beta"), std::string::npos) << bad_beta.err;
   CliRun bad_reads = run_cli("train stage2 --data synthetic:36 --init " + dir + "/last.ckpt --out " + dir +
                              "/s2x --refine-reads numbers");
   EXPECT_EQ(bad_reads.code, 2);
