@@ -61,6 +61,11 @@ double max_abs_diff(const Plan& a, const Plan& b) {
 
 bool plans_equal(const Plan& a, const Plan& b) { return max_abs_diff(a, b) == 0.0; }
 
+// Largest coordinate difference of two plan batches.
+float max_batch_diff(const PlanBatch& a, const PlanBatch& b) {
+  return std::max((a.route - b.route).abs().max().item<float>(), (a.speed - b.speed).abs().max().item<float>());
+}
+
 TEST(Model, ShapesOfEveryPass) {
   auto e = Engine::create(small_config(), 1);
   ASSERT_TRUE(e) << e.message();
@@ -416,19 +421,16 @@ TEST(Model, RefineReadsDecisionsHidesTheCritiqueFromItsFirstNumberOn) {
       EXPECT_TRUE(tb) << tb.message();
       return m.critic(ctx, a0, &*tb, CriticMode::Language).refined;
     };
-    auto diff = [](const PlanBatch& a, const PlanBatch& b) {
-      return std::max((a.route - b.route).abs().max().item<float>(), (a.speed - b.speed).abs().max().item<float>());
-    };
     PlanBatch r = refined(base);
     if (std::string(reads) == "decisions") {
       // Numbers and all after them: unseen (to rounding: the texts differ in length, so the
       // matrix products do too).
-      EXPECT_LT(diff(r, refined(other_numbers)), 1e-6f);
+      EXPECT_LT(max_batch_diff(r, refined(other_numbers)), 1e-6f);
     } else {
-      EXPECT_GT(diff(r, refined(other_numbers)), 1e-4f);
+      EXPECT_GT(max_batch_diff(r, refined(other_numbers)), 1e-4f);
     }
-    EXPECT_GT(diff(r, refined(other_risk)), 1e-4f);    // a risk decision: seen
-    EXPECT_GT(diff(r, refined(other_action)), 1e-4f);  // reduce vs increase: seen
+    EXPECT_GT(max_batch_diff(r, refined(other_risk)), 1e-4f);    // a risk decision: seen
+    EXPECT_GT(max_batch_diff(r, refined(other_action)), 1e-4f);  // reduce vs increase: seen
   }
   std::vector<int> ids = {Tokenizer::kBos};
   auto enc = Tokenizer::get().encode(base);
@@ -461,9 +463,6 @@ TEST(Model, ExpectedRefinementIsTheProbabilityWeightedMeanOverDecisionPrefixes) 
   auto& impl = e->impl();
   auto& m = *impl.model;
   const int digit = Tokenizer::get().id("0");
-  auto diff = [](const PlanBatch& a, const PlanBatch& b) {
-    return std::max((a.route - b.route).abs().max().item<float>(), (a.speed - b.speed).abs().max().item<float>());
-  };
   for (uint64_t seed : {1, 2, 3}) {
     SCOPED_TRACE(seed);
     SensorFrame f = make_frame(seed);
@@ -512,7 +511,7 @@ TEST(Model, ExpectedRefinementIsTheProbabilityWeightedMeanOverDecisionPrefixes) 
     EngineSettings s1;
     s1.expect_beams = 1;
     std::string text1;
-    EXPECT_LT(diff(impl.critic_step(ctx, a0, s1, &text1, nullptr, nullptr, nullptr), rg), 1e-5f);
+    EXPECT_LT(max_batch_diff(impl.critic_step(ctx, a0, s1, &text1, nullptr, nullptr, nullptr), rg), 1e-5f);
     EXPECT_EQ(text1, text);  // the critique text stays the greedy one
 
     // K beams: the weighted mean of the teacher-forced refinements of the K best prefixes.
@@ -521,7 +520,7 @@ TEST(Model, ExpectedRefinementIsTheProbabilityWeightedMeanOverDecisionPrefixes) 
       sk.expect_beams = K;
       PlanBatch got = impl.critic_step(ctx, a0, sk, nullptr, nullptr, nullptr, nullptr);
       sk.kv_cache = false;
-      EXPECT_LT(diff(impl.critic_step(ctx, a0, sk, nullptr, nullptr, nullptr, nullptr), got), 1e-5f) << K;
+      EXPECT_LT(max_batch_diff(impl.critic_step(ctx, a0, sk, nullptr, nullptr, nullptr, nullptr), got), 1e-5f) << K;
       double z = 0;
       for (int k = 0; k < K; ++k) z += std::exp(all[static_cast<size_t>(k)].logp);
       PlanBatch want{torch::zeros_like(a0.route), torch::zeros_like(a0.speed)};
@@ -535,8 +534,8 @@ TEST(Model, ExpectedRefinementIsTheProbabilityWeightedMeanOverDecisionPrefixes) 
         want.route.add_(r.route, w);
         want.speed.add_(r.speed, w);
       }
-      EXPECT_LT(diff(got, want), 1e-4f) << K;
-      EXPECT_GT(diff(got, rg), 1e-4f) << K;  // and it is not the greedy refinement
+      EXPECT_LT(max_batch_diff(got, want), 1e-4f) << K;
+      EXPECT_GT(max_batch_diff(got, rg), 1e-4f) << K;  // and it is not the greedy refinement
     }
   }
 }
