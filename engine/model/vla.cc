@@ -345,14 +345,17 @@ PlanBatch CriticVLAImpl::refine_from(const Tensor& hq, const PlanBatch& a0) {
   return {a0.route + delta.route, a0.speed + delta.speed};
 }
 
+Tensor CriticVLAImpl::critic_prefix(const Tensor& ctx, const PlanBatch& a0, CriticMode mode) {
+  const int prompt_id = mode == CriticMode::Implicit ? Tokenizer::kImplicitPrompt : Tokenizer::kCriticPrompt;
+  Tensor prompt = critic_->tok_emb.narrow(0, prompt_id, 1).unsqueeze(0).expand({ctx.size(0), 1, cfg_.d_model});
+  return torch::cat({ctx, prompt, a0_tokens(a0)}, 1);
+}
+
 CriticForward CriticVLAImpl::critic(const Tensor& ctx, const PlanBatch& a0, const TextBatch* text,
                                     CriticMode mode) {
   TORCH_CHECK(mode != CriticMode::None, "critic(): mode must be Language or Implicit");
   const int64_t B = ctx.size(0), d = cfg_.d_model, na = kRoutePoints + kSpeedPoints;
-  int prompt_id = mode == CriticMode::Language ? Tokenizer::kCriticPrompt : Tokenizer::kImplicitPrompt;
-  Tensor prefix = torch::cat({ctx, critic_->tok_emb.narrow(0, prompt_id, 1).unsqueeze(0).expand({B, 1, d}),
-                              a0_tokens(a0)},
-                             1);
+  Tensor prefix = critic_prefix(ctx, a0, mode);
   const int64_t P = prefix.size(1);
   Tensor queries = critic_->refine_queries.unsqueeze(0).expand({B, na, d});
   auto w = lora_weights();
@@ -642,9 +645,7 @@ PlanBatch Engine::Impl::critic_step(const Tensor& ctx, const PlanBatch& a0, cons
   Tensor queries = m.critic_->refine_queries.unsqueeze(0);
   auto finish = [&](PlanBatch a1) { return s.slower_speed_only ? keep_slower_speed(a0, std::move(a1)) : a1; };
   if (s.mode == CriticMode::Implicit) {
-    Tensor x = torch::cat({ctx, m.critic_->tok_emb.narrow(0, Tokenizer::kImplicitPrompt, 1).unsqueeze(0),
-                           m.a0_tokens(a0), queries},
-                          1);
+    Tensor x = torch::cat({m.critic_prefix(ctx, a0, CriticMode::Implicit), queries}, 1);
     const int64_t T = x.size(1);
     Tensor h = m.backbone(w, x, nullptr, causal_mask(T));
     if (critique) *critique = "";
@@ -654,8 +655,7 @@ PlanBatch Engine::Impl::critic_step(const Tensor& ctx, const PlanBatch& a0, cons
   }
   const int max_text = s.max_text_tokens > 0 ? std::min(s.max_text_tokens, cfg.max_text_tokens) : cfg.max_text_tokens;
   const int vocab = cfg.vocab_size;
-  Tensor prefix = torch::cat(
-      {ctx, m.critic_->tok_emb.narrow(0, Tokenizer::kCriticPrompt, 1).unsqueeze(0), m.a0_tokens(a0)}, 1);
+  Tensor prefix = m.critic_prefix(ctx, a0, CriticMode::Language);
   KVCache cache;
   if (s.kv_cache) cache.init(cfg, 1, prefix.size(1) + max_text + 2 + na);
   std::vector<Tensor> seq;      // every embedding so far (uncached mode)
@@ -796,11 +796,10 @@ KVCache first_rows(KVCache& c, int64_t rows) {
   return v;
 }
 
-// Indices of `seqs` grouped by length (ascending length, then index), so each group is one batch.
-template <typename Seq>
-std::vector<std::vector<size_t>> by_length(const std::vector<Seq>& seqs, const std::vector<int>& (*ids)(const Seq&)) {
+// Indices grouped by their length (ascending length, then index), so each group is one batch.
+std::vector<std::vector<size_t>> by_length(const std::vector<size_t>& lengths) {
   std::map<size_t, std::vector<size_t>> g;
-  for (size_t i = 0; i < seqs.size(); ++i) g[ids(seqs[i]).size()].push_back(i);
+  for (size_t i = 0; i < lengths.size(); ++i) g[lengths[i]].push_back(i);
   std::vector<std::vector<size_t>> out;
   for (auto& [len, v] : g) out.push_back(std::move(v));
   return out;
@@ -857,8 +856,9 @@ std::vector<Engine::Impl::DecisionBeam> Engine::Impl::decision_beams(KVCache& ca
       }
     }
     std::vector<Live> next;
-    static const auto ids_of = +[](const Live& x) -> const std::vector<int>& { return x.b.ids; };
-    for (const auto& group : by_length(open, ids_of)) {
+    std::vector<size_t> lengths;
+    for (const auto& x : open) lengths.push_back(x.b.ids.size());
+    for (const auto& group : by_length(lengths)) {
       std::vector<const std::vector<int>*> ids;
       for (size_t i : group) ids.push_back(&open[i].b.ids);
       Tensor h = run_after_prefix(rows, P, ids, false);
@@ -903,8 +903,9 @@ PlanBatch Engine::Impl::expected_refinement(KVCache& cache, int64_t P, const Pla
   cache.len = P;
   KVCache rows = repeat_cache(cache, static_cast<int64_t>(beams.size()));
   PlanBatch mean{torch::zeros_like(a0.route), torch::zeros_like(a0.speed)};
-  static const auto ids_of = +[](const DecisionBeam& b) -> const std::vector<int>& { return b.ids; };
-  for (const auto& group : by_length(beams, ids_of)) {
+  std::vector<size_t> lengths;
+  for (const auto& b : beams) lengths.push_back(b.ids.size());
+  for (const auto& group : by_length(lengths)) {
     std::vector<const std::vector<int>*> ids;
     std::vector<double> w;
     for (size_t i : group) {

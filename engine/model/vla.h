@@ -154,6 +154,8 @@ class CriticVLAImpl : public torch::nn::Module {
   std::vector<LayerWeights> lora_weights();  // W + (alpha/r) B A, differentiable
   Tensor final_norm(const Tensor& h);
   Tensor lm_logits(const Tensor& h);  // final norm + language head
+  // The critic's sequence before the critique: [context | <critic> or <implicit> | A0 tokens].
+  Tensor critic_prefix(const Tensor& ctx, const PlanBatch& a0, CriticMode mode);
   // A0 tokens [B, 30, d] from a plan batch.
   Tensor a0_tokens(const PlanBatch& a0);
   // Embedding of text ids at text positions [offset, offset + n).

@@ -477,9 +477,7 @@ TEST(Model, ExpectedRefinementIsTheProbabilityWeightedMeanOverDecisionPrefixes) 
     PlanBatch rg = impl.critic_step(ctx, a0, greedy, &text, nullptr, nullptr, nullptr, &trace);
 
     // The exhaustive beam: every decision prefix once, most probable first, probabilities sum to 1.
-    Tensor prefix = torch::cat({ctx, m.critic_->tok_emb.narrow(0, Tokenizer::kCriticPrompt, 1).unsqueeze(0),
-                                m.a0_tokens(a0)},
-                               1);
+    Tensor prefix = m.critic_prefix(ctx, a0, CriticMode::Language);
     const int64_t P = prefix.size(1);
     KVCache cache;
     cache.init(cfg, 1, P + cfg.max_text_tokens + 2 + kRoutePoints + kSpeedPoints);
