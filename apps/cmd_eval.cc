@@ -2,7 +2,9 @@
 // risk precision / recall against the annotator, on a CriticDrive file (engine/train/eval.h).
 #include <fmt/format.h>
 
+#include <cstdio>
 #include <filesystem>
+#include <fstream>
 #include <functional>
 #include <iostream>
 #include <memory>
@@ -16,11 +18,41 @@
 
 namespace cvla::app {
 
+namespace {
+
+nlohmann::json plan_json(const Plan& p) {
+  nlohmann::json route = nlohmann::json::array(), speed = nlohmann::json::array();
+  for (const Vec2& v : p.route) route.push_back({v.x(), v.y()});
+  for (const Vec2& v : p.speed) speed.push_back({v.x(), v.y()});
+  return {{"route", route}, {"speed", speed}};
+}
+
+// One line of `eval open-loop --dump`.
+nlohmann::json sample_eval_json(const train::SampleEval& e, bool critic) {
+  static const char* kinds[3] = {"gt", "mgs", "epas"};
+  nlohmann::json j = {{"index", e.index},
+                      {"route_key", e.route_key},
+                      {"step", e.step},
+                      {"kind", kinds[static_cast<int>(e.kind)]},
+                      {"expert", plan_json(e.expert)},
+                      {"stage1", plan_json(e.stage1)},
+                      {"input", plan_json(e.input)},
+                      {"annotator_critique", e.annotator_critique}};
+  if (critic) {
+    j["refined"] = plan_json(e.refined);
+    if (!e.critique.empty()) j["critique"] = e.critique, j["oracle"] = plan_json(e.oracle);
+  }
+  return j;
+}
+
+}  // namespace
+
 void add_eval_commands(CLI::App& app) {
   auto* ev = app.add_subcommand("eval", "Evaluate checkpoints");
   ev->require_subcommand(1);
   struct Opts {
-    std::string data, model, split = "val", decode = "constrained", gate = "off", speed_merge = "refined", route_keys;
+    std::string data, model, split = "val", decode = "constrained", gate = "off", speed_merge = "refined", route_keys,
+        dump;
     int64_t max_samples = 0;
     int expect_beams = 0;
     double risk_margin = 0.0;
@@ -51,6 +83,9 @@ void add_eval_commands(CLI::App& app) {
   ol->add_option("--route-keys", o->route_keys,
                  "Only samples whose route key matches this regex (ECMAScript, searched), e.g. '/seed[0-9]+/' for "
                  "the shards another driver made (their keys carry a variant)");
+  ol->add_option("--dump", o->dump,
+                 "Also write every sample's plans and critiques here, one JSON object per line (written to "
+                 "PATH.tmp, renamed when the evaluation is complete)");
   ol->add_flag("--json", o->json, "Print the report as JSON");
   ol->callback([o] {
     if (o->split != "val" && o->split != "train" && o->split != "all")
@@ -114,7 +149,22 @@ void add_eval_commands(CLI::App& app) {
     idx = train::evenly_spaced(idx, o->max_samples);
     if (idx.empty()) return fail(kExitBadInput, fmt::format("--split {}: no samples in {}", o->split, o->data));
     const bool critic = meta.stage == "stage2";
-    auto rep = train::evaluate_open_loop(*engine, **data, idx, critic, *settings);
+    std::ofstream dump;
+    const std::string dump_tmp = o->dump + ".tmp";
+    if (!o->dump.empty()) {
+      dump.open(dump_tmp, std::ios::trunc);
+      if (!dump) return fail(kExitBadInput, "--dump " + o->dump + ": cannot write " + dump_tmp);
+    }
+    train::SampleSink sink;
+    if (dump.is_open())
+      sink = [&dump, critic](const train::SampleEval& e) { dump << sample_eval_json(e, critic).dump() << "\n"; };
+    auto rep = train::evaluate_open_loop(*engine, **data, idx, critic, *settings, sink);
+    if (dump.is_open()) {
+      dump.close();
+      if (!rep) std::remove(dump_tmp.c_str());
+      else if (!dump || std::rename(dump_tmp.c_str(), o->dump.c_str()) != 0)
+        return fail(kExitFailed, "--dump " + o->dump + ": could not write it");
+    }
     if (!rep) return fail(kExitFailed, rep.message());
     rep->model_path = o->model;
     rep->model_stage = meta.stage;

@@ -112,7 +112,7 @@ std::string OpenLoopReport::to_text() const {
 
 Result<OpenLoopReport> evaluate_open_loop(model::Engine& engine, const criticdrive::SampleSource& data,
                                           const std::vector<int64_t>& indices, bool critic,
-                                          const model::EngineSettings& settings) {
+                                          const model::EngineSettings& settings, const SampleSink& sink) {
   auto t0 = std::chrono::steady_clock::now();
   model::use_one_thread();
   OpenLoopReport rep;
@@ -147,6 +147,12 @@ Result<OpenLoopReport> evaluate_open_loop(model::Engine& engine, const criticdri
       for (int p = 0; p < kRoutePoints; ++p) base.route[static_cast<size_t>(p)] = Vec2(p + 1.0, 0.0);
       for (int p = 0; p < kSpeedPoints; ++p) base.speed[static_cast<size_t>(p)] = Vec2(smp.speed * 0.25 * (p + 1), 0.0);
       PlanBatch bb = model::make_plan_batch({base});
+      SampleEval se;
+      if (sink) {
+        se.index = i, se.route_key = smp.route_key, se.step = smp.step, se.kind = smp.kind;
+        se.expert = smp.expert, se.input = smp.rough, se.stage1 = model::plan_from(a0, 0);
+        se.annotator_critique = smp.critique;
+      }
       double v[10] = {mean_l2(a0.route, gt.route), mean_l2(a0.speed, gt.speed), 0, 0, 0, 0,
                       mean_l2(bb.route, gt.route), mean_l2(bb.speed, gt.speed), 0, 0};
       if (critic) {
@@ -157,6 +163,7 @@ Result<OpenLoopReport> evaluate_open_loop(model::Engine& engine, const criticdri
         PlanBatch a1 = impl.critic_step(ctx, rough, s, &text, &wf, &steps, &tokens);
         v[2] = mean_l2(rough.route, gt.route), v[3] = mean_l2(rough.speed, gt.speed);
         v[4] = mean_l2(a1.route, gt.route), v[5] = mean_l2(a1.speed, gt.speed);
+        if (sink) se.refined = model::plan_from(a1, 0), se.critique = text;
         if (!rep.implicit) {  // score the critique (the implicit critic writes none)
           ++rep.critiques;
           rep.well_formed += wf;
@@ -168,6 +175,7 @@ Result<OpenLoopReport> evaluate_open_loop(model::Engine& engine, const criticdri
           if (!tb) return Status::error(fmt::format("sample {} ({}): {}", i, smp.route_key, tb.message()));
           PlanBatch ao = m.critic(ctx, rough, &*tb, model::CriticMode::Language).refined;
           v[8] = mean_l2(ao.route, gt.route), v[9] = mean_l2(ao.speed, gt.speed);
+          if (sink) se.oracle = model::plan_from(ao, 0);
           if (auto gen = parse_critique(text)) {
             ++rep.parsed;
             for (size_t r = 0; r < 6; ++r) {
@@ -178,6 +186,7 @@ Result<OpenLoopReport> evaluate_open_loop(model::Engine& engine, const criticdri
           }
         }
       }
+      if (sink) sink(se);
       for (int k : {static_cast<int>(smp.kind), 3}) {
         rep.kinds[static_cast<size_t>(k)].n += 1;
         for (int j = 0; j < 10; ++j) acc[static_cast<size_t>(k)][static_cast<size_t>(j)] += v[j];

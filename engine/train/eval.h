@@ -20,6 +20,7 @@
 #pragma once
 #include <array>
 #include <cstdint>
+#include <functional>
 #include <string>
 #include <vector>
 
@@ -61,11 +62,26 @@ struct OpenLoopReport {
   std::string to_text() const;
 };
 
+// One evaluated sample, for callers that keep per-sample results (`eval open-loop --dump`).
+// Plans are in the ego frame of the sample's step; refined and oracle are set only with a critic
+// (oracle and critique only with a language critic).
+struct SampleEval {
+  int64_t index = 0;
+  std::string route_key;
+  int64_t step = 0;
+  criticdrive::SampleKind kind = criticdrive::SampleKind::GT;
+  Plan expert, stage1, input, refined, oracle;
+  std::string critique;            // generated (greedy)
+  std::string annotator_critique;  // the sample's
+};
+using SampleSink = std::function<void(const SampleEval&)>;
+
 // Evaluates `indices` of `data` (ascending). `settings`: decoding options of the critic step and
 // its mode: Implicit runs the implicit critic (no critique is generated or scored), any other
-// mode the language critic; noise is not applied.
+// mode the language critic; noise is not applied. `sink`, when set, receives every sample's
+// plans in index order.
 Result<OpenLoopReport> evaluate_open_loop(model::Engine& engine, const criticdrive::SampleSource& data,
                                           const std::vector<int64_t>& indices, bool critic,
-                                          const model::EngineSettings& settings);
+                                          const model::EngineSettings& settings, const SampleSink& sink = {});
 
 }  // namespace cvla::train

@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <cmath>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -230,6 +231,42 @@ TEST(TrainCli, Stage1TrainsResumesAndEvalPrintsAllSections) {
     EXPECT_EQ(js["stage1"], jr["stage1"]);
     EXPECT_EQ(js["refined"]["route_l2"], jr["refined"]["route_l2"]);  // the refined route either way
   }
+  // --dump writes one line per sample whose plans give back the report's means.
+  CliRun ed = run_cli("eval open-loop --data synthetic:36 --model " + dir + "/s2/last.ckpt --json --dump " + dir +
+                      "/dump.jsonl");
+  ASSERT_EQ(ed.code, 0) << ed.err;
+  {
+    auto rep = nlohmann::json::parse(ed.out);
+    EXPECT_EQ(rep["waypoint_l2"], nlohmann::json::parse(er.out)["waypoint_l2"]);
+    std::ifstream in(dir + "/dump.jsonl");
+    std::string line;
+    int64_t n = 0;
+    double refined = 0, stage1 = 0;
+    auto l2 = [](const nlohmann::json& a, const nlohmann::json& b) {
+      double s = 0;
+      for (size_t p = 0; p < a.size(); ++p) s += std::hypot(a[p][0].get<double>() - b[p][0].get<double>(),
+                                                            a[p][1].get<double>() - b[p][1].get<double>());
+      return s / static_cast<double>(a.size());
+    };
+    while (std::getline(in, line)) {
+      auto j = nlohmann::json::parse(line);
+      for (const char* k : {"index", "route_key", "kind", "expert", "stage1", "input", "refined", "oracle", "critique",
+                            "annotator_critique"})
+        EXPECT_TRUE(j.contains(k)) << k << ": " << line;
+      refined += l2(j["refined"]["route"], j["expert"]["route"]);
+      stage1 += l2(j["stage1"]["speed"], j["expert"]["speed"]);
+      ++n;
+    }
+    EXPECT_EQ(n, rep["samples"].get<int64_t>());
+    EXPECT_NEAR(refined / n, rep["waypoint_l2"]["all"]["refined"]["route_l2"].get<double>(), 1e-5);
+    EXPECT_NEAR(stage1 / n, rep["waypoint_l2"]["all"]["stage1"]["speed_l2"].get<double>(), 1e-5);
+    EXPECT_FALSE(std::filesystem::exists(dir + "/dump.jsonl.tmp"));
+  }
+  CliRun edbad = run_cli("eval open-loop --data synthetic:36 --model " + dir + "/s2/last.ckpt --dump " + dir +
+                         "/no/such/dir/d.jsonl");
+  EXPECT_EQ(edbad.code, 2);
+  EXPECT_EQ(edbad.err, "criticvla: --dump " + dir + "/no/such/dir/d.jsonl: cannot write " + dir +
+                           "/no/such/dir/d.jsonl.tmp\n");
   CliRun esb = run_cli("eval open-loop --data synthetic:36 --model " + dir + "/s2/last.ckpt --speed-merge fastest");
   EXPECT_EQ(esb.code, 2);
   EXPECT_EQ(esb.err, "criticvla: --decode/--gate/--speed-merge: setting speed_merge=fastest: expected refined or slower\n");
