@@ -55,7 +55,7 @@ void add_eval_commands(CLI::App& app) {
         dump;
     int64_t max_samples = 0;
     int expect_beams = 0;
-    double risk_margin = 0.0;
+    double risk_margin = 0.0, action_margin = 0.0;
     double val_fraction = -1;
     int64_t seed = -1;
     bool json = false;
@@ -73,6 +73,9 @@ void add_eval_commands(CLI::App& app) {
   ol->add_option("--speed-merge", o->speed_merge,
                  "refined (default) or slower: keep the input's speed points where the refined ones are faster");
   ol->add_option("--risk-margin", o->risk_margin, "A risk is flagged only when True's logit exceeds False's by this (default 0)")
+      ->check(CLI::Range(0.0, 100.0));
+  ol->add_option("--action-margin", o->action_margin,
+                 "Reduce / increase speed is chosen only when its logit exceeds maintain's by this (default 0)")
       ->check(CLI::Range(0.0, 100.0));
   ol->add_option("--expect-beams", o->expect_beams,
                  "Refine on the K most probable decision prefixes and average them by probability (default 0: "
@@ -94,6 +97,7 @@ void add_eval_commands(CLI::App& app) {
                                                      {"gate", o->gate},
                                                      {"speed_merge", o->speed_merge},
                                                      {"risk_margin", fmt::format("{}", o->risk_margin)},
+                                                     {"action_margin", fmt::format("{}", o->action_margin)},
                                                      {"expect_beams", std::to_string(o->expect_beams)}});
     if (!settings) return fail(kExitBadInput, "--decode/--gate/--speed-merge: " + settings.message());
     std::error_code ec;

@@ -146,6 +146,8 @@ void run_train(TrainCli& o) {
       return fail(kExitBadInput, "--refine-reads: expected all or decisions, got '" + reads + "'");
     if (!reads.empty() && o.opt.implicit_critic)
       return fail(kExitBadInput, "--refine-reads needs stage2 with the language critic");
+    if (o.opt.speed_history != -1 && o.opt.speed_history != 0 && o.opt.speed_history != 2)
+      return fail(kExitBadInput, fmt::format("--speed-history: expected 0 or 2, got {}", o.opt.speed_history));
     std::error_code ec;
     if (!fs::is_regular_file(o.opt.init, ec)) return fail(kExitBadInput, "--init " + o.opt.init + ": no such file");
   }
@@ -216,6 +218,9 @@ void add_train_commands(CLI::App& app) {
                  "Give the critic its own view of the image: LoRA of this rank on the vision encoder's convolutions "
                  "too (0: it reads Stage-1's visual tokens; default: the --init checkpoint's)")
       ->check(CLI::Range(0, 64));
+  s2->add_option("--speed-history", o2->opt.speed_history,
+                 "2: the critic also reads the ego's speed 0.25 s and 0.5 s ago (0: one frame, as Stage-1; "
+                 "default: the --init checkpoint's)");
   s2->add_option("--w-lang", o2->opt.w_lang, "Loss weight of the critique cross-entropy (default 1)")
       ->check(CLI::Range(0.0, 1e6));
   s2->callback([o2] { run_train(*o2); });

@@ -125,6 +125,11 @@ struct SensorFrame {
   double compass = 0.0;
   // Next route target points in the ego frame (x forward, y left), nearest first.
   std::vector<Vec2> target_points;
+  // The ego's speed 0.25 s and 0.5 s before this frame (odometry), where known. The simulator
+  // leaves them unknown; the model agent fills them from the frames it has seen, for a critic
+  // that reads the ego's recent motion (ModelConfig::speed_history).
+  std::array<double, 2> past_speed{};
+  std::array<bool, 2> past_speed_known{};
 };
 
 // A planned action in the ego frame: 20 route points at 1..20 m, 10 speed points at 0.25..2.5 s.

@@ -12,6 +12,7 @@
 //   is by route_key, never by sample.
 // - `weight` is the sampling weight of the sample's bucket (hard situations > 1), 1 by default.
 #pragma once
+#include <array>
 #include <cstdint>
 #include <string>
 #include <vector>
@@ -33,6 +34,10 @@ struct TrainSample {
   Image image;
   double speed = 0.0;
   std::vector<Vec2> target_points;  // ego frame, nearest first
+  // The ego's speed 0.25 s and 0.5 s before the frame, where the route's frames have it
+  // (SensorFrame::past_speed).
+  std::array<double, 2> past_speed{};
+  std::array<bool, 2> past_speed_known{};
   Plan expert;
   Plan rough;
   std::string critique;

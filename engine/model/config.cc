@@ -36,6 +36,7 @@ nlohmann::json every_field(const ModelConfig& c) {
   nlohmann::json j = c.to_json();
   j["refine_reads"] = c.refine_reads;
   j["vision_lora_rank"] = c.vision_lora_rank;
+  j["speed_history"] = c.speed_history;
   return j;
 }
 
@@ -75,6 +76,7 @@ Status ModelConfig::finalize() {
   if (enc_hidden1 < 1 || enc_hidden2 < 1 || adaptor_hidden < 1) return bad("encoder/adaptor widths must be >= 1");
   if (max_text_tokens < 8 || max_text_tokens > 512) return bad("max_text_tokens must be in 8..512");
   if (vision_lora_rank < 0) return bad("vision_lora_rank must be >= 0");
+  if (speed_history != 0 && speed_history != 2) return bad("speed_history must be 0 or 2");
   if (refine_reads != "all" && refine_reads != "decisions")
     return bad("refine_reads must be all or decisions, not '" + refine_reads + "'");
   if (vocab_size != tk.size() || tokenizer != tk.version())
@@ -101,6 +103,7 @@ nlohmann::json ModelConfig::to_json() const {
   // builds read.
   if (refine_reads != "all") j["refine_reads"] = refine_reads;
   if (vision_lora_rank != 0) j["vision_lora_rank"] = vision_lora_rank;
+  if (speed_history != 0) j["speed_history"] = speed_history;
   return j;
 }
 
@@ -135,6 +138,7 @@ Result<ModelConfig> ModelConfig::from_json(const nlohmann::json& j) {
   get(j, "tokenizer", c.tokenizer, err);
   if (j.contains("refine_reads")) get(j, "refine_reads", c.refine_reads, err);  // absent before it existed
   if (j.contains("vision_lora_rank")) get(j, "vision_lora_rank", c.vision_lora_rank, err);  // likewise
+  if (j.contains("speed_history")) get(j, "speed_history", c.speed_history, err);  // likewise
   if (!err.empty()) return Status::error(err);
   auto known = every_field(c);
   for (auto it = j.begin(); it != j.end(); ++it)
@@ -272,6 +276,10 @@ Result<EngineSettings> EngineSettings::from_map(const std::map<std::string, std:
         s.risk_margin = std::stod(v, &used);
         if (used != v.size() || !(s.risk_margin >= 0) || !std::isfinite(s.risk_margin))
           return bad(k, v, "a logit margin >= 0");
+      } else if (k == "action_margin") {
+        s.action_margin = std::stod(v, &used);
+        if (used != v.size() || !(s.action_margin >= 0) || !std::isfinite(s.action_margin))
+          return bad(k, v, "a logit margin >= 0");
       } else if (k == "expect_beams") {
         s.expect_beams = std::stoi(v, &used);
         if (used != v.size() || s.expect_beams < 0 || s.expect_beams > kMaxExpectBeams)
@@ -295,10 +303,11 @@ Status EngineSettings::check_for(const ModelConfig& c) const {
     return Status::error(fmt::format("expect_beams={}: the model's refinement reads refine_reads = {} of the critique; "
                                      "expected refinement needs one that reads the decisions only",
                                      expect_beams, c.refine_reads));
-  if (risk_margin > 0)
-    return Status::error(fmt::format("expect_beams={} with risk_margin={}: the beams weigh the critic's own "
+  if (risk_margin > 0 || action_margin > 0)
+    return Status::error(fmt::format("expect_beams={} with {}={}: the beams weigh the critic's own "
                                      "probabilities, so a margin does not apply; set one of them",
-                                     expect_beams, risk_margin));
+                                     expect_beams, risk_margin > 0 ? "risk_margin" : "action_margin",
+                                     risk_margin > 0 ? risk_margin : action_margin));
   return Status::ok();
 }
 

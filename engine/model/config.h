@@ -52,6 +52,16 @@ struct ModelConfig {
   // the critic first sees exactly Stage-1's tokens). Adds weights (a Stage-2 option: `train
   // stage2 --vision-lora-rank`); absent in a checkpoint's config = 0.
   int vision_lora_rank = 0;
+  // The critic's view of the ego's recent motion. 0 (the paper): it reads what Stage-1 reads, one
+  // frame. 2: the ego's speed 0.25 s and 0.5 s ago (SensorFrame::past_speed) as well, through a
+  // 3-layer ReLU MLP (4 -> state_hidden -> state_hidden -> d: the two speed changes and whether
+  // each is known) added to the critic's copy of the speed state token; its last layer starts at
+  // zero, so the critic first reads exactly what it read without. Why: on the model's own plans
+  // the annotator's reduce / increase is the sign of Stage-1's speed residual, which one frame
+  // barely shows (the critic's decision agrees with it on 65 % of MGS samples) and the ego's
+  // acceleration does (correlation 0.39 on training MGS samples). Stage-1 does not read it. Adds
+  // weights (a Stage-2 option: `train stage2 --speed-history`); absent in a checkpoint's config = 0.
+  int speed_history = 0;
   // Input scales (inputs are multiplied by these).
   double target_scale = 0.05, speed_scale = 0.1, plan_scale = 0.1;
   // The tokenizer's vocabulary (size and version) the language head was built for.
@@ -105,6 +115,11 @@ struct EngineSettings {
   // Calibration of the six risk decisions: "True" is chosen only when its logit exceeds "False"'s
   // by this margin (0: plain greedy). A margin makes the critic flag a risk only when it is sure.
   double risk_margin = 0.0;
+  // Calibration of the longitudinal decision: " reduce speed from " or " increase speed from " is
+  // chosen only when its logit exceeds " maintain speed at "'s by this margin (0: plain greedy).
+  // Why: on the model's own plans the annotator's reduce / increase is the sign of Stage-1's
+  // speed residual, which the critic mostly cannot see, and a wrong one moves a good plan far.
+  double action_margin = 0.0;
   // The critic may slow the plan down, never speed it up: after each refinement step the refined
   // speed points are kept only when their desired speed (the controller's, plan_desired_speed) is
   // at most the step's input's; otherwise the input's speed points are kept (the refined route is
@@ -123,11 +138,12 @@ struct EngineSettings {
 
   // From agent/campaign settings: mode=stage1|critic|implicit, steps=K (0: Stage-1 only), noise=SIGMA,
   // noise_seed=N, decode=constrained|free, kv_cache=true|false, max_text=N, gate=off|risk,
-  // risk_margin=M, speed_merge=refined|slower, expect_beams=K. Unknown keys are left alone (the
+  // risk_margin=M, action_margin=M, speed_merge=refined|slower, expect_beams=K. Unknown keys are left alone (the
   // agent has its own); bad values -> one-line error.
   static Result<EngineSettings> from_map(const std::map<std::string, std::string>& kv);
   // The combinations a model cannot run, as a one-line error: expect_beams with a refinement that
-  // reads the whole critique, or together with risk_margin (the beams score the raw decisions).
+  // reads the whole critique, or together with risk_margin or action_margin (the beams score the
+  // raw decisions).
   Status check_for(const ModelConfig& c) const;
 };
 

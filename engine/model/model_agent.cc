@@ -8,6 +8,7 @@
 
 #include <algorithm>
 #include <array>
+#include <deque>
 #include <cmath>
 #include <cstdlib>
 #include <filesystem>
@@ -50,7 +51,7 @@ class ModelAgent : public Agent {
   Status setup(const AgentContext& ctx) override {
     const std::string me = name();
     static const char* known[] = {"model",      "mode",  "steps", "noise",      "noise_seed",      "decode", "kv_cache",
-                                  "max_text",   "gate",  "risk_margin",  "speed_merge", "plan_every", "creep", "speed",
+                                  "max_text",   "gate",  "risk_margin",  "action_margin",  "speed_merge", "plan_every", "creep", "speed",
                                   "checkpoint", "checkpoint_epoch", "expect_beams"};
     std::map<std::string, std::string> engine_keys;
     for (const auto& [k, v] : ctx.settings) {
@@ -141,15 +142,18 @@ class ModelAgent : public Agent {
     model_path_ = path;
     last_.reset();
     steps_ = 0;
+    speeds_.clear();
     return Status::ok();
   }
 
   Result<AgentOutput> step(const SensorFrame& frame, const PrivilegedSnapshot*) override {
     const Pose2 now{frame.gnss, frame.compass};
+    remember_speed(frame);
     if (!last_ || steps_ % plan_every_ == 0) {
       if (frame.front.empty())
         return Status::error(name() + ": no front camera image in the sensor frame (is sim.camera off?)");
-      auto r = engine_->infer(frame, settings_);
+      auto r = engine_->config().speed_history > 0 ? engine_->infer(with_past_speeds(frame), settings_)
+                                                   : engine_->infer(frame, settings_);
       if (!r) return Status::error(name() + ": " + r.message());
       count(*r);
       last_ = std::move(*r);
@@ -185,6 +189,23 @@ class ModelAgent : public Agent {
   }
 
  private:
+  // The ego's speed at the last ticks (step, speed), for SensorFrame::past_speed: 0.25 s and
+  // 0.5 s back are 5 and 10 ticks at 20 Hz, the spacing of the dataset's kept frames.
+  static constexpr int kPastTicks = 5;
+  void remember_speed(const SensorFrame& f) {
+    speeds_.emplace_back(f.step, f.speed);
+    while (speeds_.size() > 2 * kPastTicks + 1) speeds_.pop_front();
+  }
+  SensorFrame with_past_speeds(const SensorFrame& f) const {
+    SensorFrame out = f;
+    for (size_t k = 0; k < 2; ++k) {
+      const int want = f.step - kPastTicks * static_cast<int>(k + 1);
+      for (const auto& [step, v] : speeds_)
+        if (step == want) out.past_speed[k] = v, out.past_speed_known[k] = true;
+    }
+    return out;
+  }
+  std::deque<std::pair<int, double>> speeds_;
   static constexpr std::array<const char*, 6> kRiskNames = {"collision",  "speed",     "direction",
                                                              "pedestrian", "stop_sign", "traffic_light"};
   // Counts one engine call: its critiques and the risks they flag ("<risk>=True" in the text).

@@ -25,6 +25,7 @@
 //   max_text    cap on critique tokens (default: the model's)
 //   gate        off | risk: A1 = A0 when the critique flags no risk (default off)
 //   risk_margin logit margin a risk's True needs over False (default 0)
+//   action_margin logit margin reduce / increase speed need over maintain (default 0)
 //   speed_merge refined | slower: with slower the critic may slow the plan, never speed it up
 //               (EngineSettings::slower_speed_only; default refined, the paper's)
 //   expect_beams K: A1 = the probability-weighted mean of the refinements of the K most probable

@@ -144,8 +144,15 @@ CriticImpl::CriticImpl(const ModelConfig& c)
       cin = cout;
     }
   }
+  if (c.speed_history > 0)
+    motion_adaptor = register_module(
+        "motion_adaptor", Mlp(std::vector<int64_t>{4, c.state_hidden, c.state_hidden, d}, Act::ReLU));
   // A1 = A0 at initialisation: the last DeltaAdaptor layers start at zero.
   torch::NoGradGuard ng;
+  if (motion_adaptor) {  // and the critic first reads its context exactly as without the motion
+    motion_adaptor->layers.back()->weight.zero_();
+    motion_adaptor->layers.back()->bias.zero_();
+  }
   for (auto* m : {&route_delta, &speed_delta}) {
     (*m)->layers.back()->weight.zero_();
     (*m)->layers.back()->bias.zero_();
@@ -297,11 +304,22 @@ Tensor visual_tokens(Stage1Impl& s1, const CriticImpl* lora, double scale, const
 }  // namespace
 
 Tensor CriticVLAImpl::critic_context(const FrameBatch& in, const Tensor& stage1_ctx) {
-  if (!critic_has_own_vision()) return stage1_ctx;
+  Tensor ctx = stage1_ctx;
   const int64_t nv = cfg_.visual_tokens();
-  return torch::cat({visual_tokens(*s1, critic_.get(), CriticImpl::kVisionLoraScale, in.image),
-                     stage1_ctx.narrow(1, nv, stage1_ctx.size(1) - nv)},
-                    1);
+  if (critic_has_own_vision())
+    ctx = torch::cat({visual_tokens(*s1, critic_.get(), CriticImpl::kVisionLoraScale, in.image),
+                      stage1_ctx.narrow(1, nv, stage1_ctx.size(1) - nv)},
+                     1);
+  if (cfg_.speed_history == 0) return ctx;
+  const int64_t n = ctx.size(1), d = ctx.size(2);
+  Tensor m = critic_->motion_adaptor->forward(in.motion).unsqueeze(1);  // [B, 1, d]
+  return torch::cat({ctx.narrow(1, 0, n - 1), ctx.narrow(1, n - 1, 1) + m.view({-1, 1, d})}, 1);
+}
+
+std::array<float, 4> motion_features(double speed, const std::array<double, 2>& past, const std::array<bool, 2>& known) {
+  const bool k0 = known[0], k1 = known[0] && known[1];
+  return {k0 ? static_cast<float>(speed - past[0]) : 0.f, k1 ? static_cast<float>(past[0] - past[1]) : 0.f,
+          k0 ? 1.f : 0.f, k1 ? 1.f : 0.f};
 }
 
 Tensor CriticVLAImpl::encode_context(const FrameBatch& in) {
@@ -477,9 +495,10 @@ Result<Tensor> image_tensor(const Image& img, const ModelConfig& c, bool generic
 Result<FrameBatch> make_frame_batch(const std::vector<const SensorFrame*>& frames, const ModelConfig& c) {
   const int64_t B = static_cast<int64_t>(frames.size());
   std::vector<Tensor> imgs;
-  std::vector<float> tp(static_cast<size_t>(B * c.n_targets * 2), 0.f), sp(static_cast<size_t>(B), 0.f);
+  std::vector<float> tp(static_cast<size_t>(B * c.n_targets * 2), 0.f), sp(static_cast<size_t>(B), 0.f), mo;
   for (int64_t b = 0; b < B; ++b) {
     const SensorFrame& f = *frames[static_cast<size_t>(b)];
+    for (float x : motion_features(f.speed, f.past_speed, f.past_speed_known)) mo.push_back(x);
     auto t = image_tensor(f.front, c);
     if (!t) return t.status();
     imgs.push_back(*t);
@@ -495,6 +514,7 @@ Result<FrameBatch> make_frame_batch(const std::vector<const SensorFrame*>& frame
   out.image = B == 1 ? imgs[0] : torch::cat(imgs, 0);
   out.targets = torch::from_blob(tp.data(), {B, c.n_targets, 2}, torch::kFloat).clone();
   out.speed = torch::from_blob(sp.data(), {B}, torch::kFloat).clone();
+  out.motion = torch::from_blob(mo.data(), {B, 4}, torch::kFloat).clone();
   return out;
 }
 
@@ -575,16 +595,12 @@ Status Engine::Impl::set_refine_reads(const std::string& r) {
   return Status::ok();
 }
 
-Status Engine::Impl::set_vision_lora_rank(int rank) {
-  if (rank == cfg.vision_lora_rank) return Status::ok();
-  if (cfg.vision_lora_rank != 0)
-    return Status::error(fmt::format("the critic already has vision LoRA of rank {}", cfg.vision_lora_rank));
-  ModelConfig c = cfg;
-  c.vision_lora_rank = rank;
+Status Engine::Impl::grow(const ModelConfig& grown_config, const char* what) {
+  ModelConfig c = grown_config;
   if (Status st = c.finalize(); !st) return st;
   try {
-    // The new A are drawn from a generator at torch's default seed, whatever the global RNG's
-    // state (restored after): the same grown model in any process, for any --seed, as the
+    // The new weights are drawn from a generator at torch's default seed, whatever the global
+    // RNG's state (restored after): the same grown model in any process, for any --seed, as the
     // critic's other weights come from the checkpoint.
     auto gen = at::detail::getDefaultCPUGenerator();
     Tensor rng_state = gen.get_state();
@@ -603,9 +619,27 @@ Status Engine::Impl::set_vision_lora_rank(int rank) {
     merged_.clear();
     merged_key_ = -1;
   } catch (const std::exception& e) {
-    return Status::error("vision LoRA: " + first_line(e.what()));
+    return Status::error(std::string(what) + ": " + first_line(e.what()));
   }
   return Status::ok();
+}
+
+Status Engine::Impl::set_vision_lora_rank(int rank) {
+  if (rank == cfg.vision_lora_rank) return Status::ok();
+  if (cfg.vision_lora_rank != 0)
+    return Status::error(fmt::format("the critic already has vision LoRA of rank {}", cfg.vision_lora_rank));
+  ModelConfig c = cfg;
+  c.vision_lora_rank = rank;
+  return grow(c, "vision LoRA");
+}
+
+Status Engine::Impl::set_speed_history(int n) {
+  if (n == cfg.speed_history) return Status::ok();
+  if (cfg.speed_history != 0)
+    return Status::error(fmt::format("the critic already reads a speed history of {}", cfg.speed_history));
+  ModelConfig c = cfg;
+  c.speed_history = n;
+  return grow(c, "speed history");
 }
 
 Result<FrameBatch> Engine::Impl::frame_input(const SensorFrame& f) const {
@@ -696,6 +730,8 @@ PlanBatch Engine::Impl::critic_step(const Tensor& ctx, const PlanBatch& a0, cons
     return m.backbone(w, all, nullptr, hide_text(causal_mask(total))).narrow(1, total - n, n);
   };
   static const int true_id = Tokenizer::get().id("True");
+  static const int reduce_id = Tokenizer::get().id(" reduce speed from ");
+  static const int increase_id = Tokenizer::get().id(" increase speed from ");
   auto decide = [&](const std::vector<int>* allowed) {
     Tensor h = run(false);
     Tensor logits = m.lm_logits(h.narrow(1, h.size(1) - 1, 1)).reshape({vocab}).contiguous();
@@ -703,7 +739,9 @@ PlanBatch Engine::Impl::critic_step(const Tensor& ctx, const PlanBatch& a0, cons
     int best = -1;
     float best_logit = 0.0f;
     auto consider = [&](int t) {
-      const float l = (t == true_id && s.risk_margin > 0) ? lp[t] - static_cast<float>(s.risk_margin) : lp[t];
+      float l = lp[t];
+      if (t == true_id && s.risk_margin > 0) l -= static_cast<float>(s.risk_margin);
+      if ((t == reduce_id || t == increase_id) && s.action_margin > 0) l -= static_cast<float>(s.action_margin);
       if (best < 0 || l > best_logit) best = t, best_logit = l;
     };
     if (allowed) {
@@ -1153,7 +1191,7 @@ double measure_train_samples_per_s(Engine& engine, bool stage2, int batch, int s
   const auto& c = impl.cfg;
   torch::manual_seed(7);
   FrameBatch in{torch::rand({batch, 3, c.image_height, c.image_width}) * 2 - 1,
-                torch::randn({batch, c.n_targets, 2}) * 10, torch::rand({batch}) * 10};
+                torch::randn({batch, c.n_targets, 2}) * 10, torch::rand({batch}) * 10, torch::randn({batch, 4})};
   PlanBatch gt{torch::randn({batch, kRoutePoints, 2}), torch::randn({batch, kSpeedPoints, 2})};
   std::string text =
       "risk: collision=True speed=True direction=False pedestrian=False stop_sign=False traffic_light=False\n"

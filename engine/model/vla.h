@@ -94,6 +94,9 @@ struct CriticImpl : torch::nn::Module {
   // (zero at init); the critic's kernel is W + kVisionLoraScale (B A) reshaped.
   static constexpr double kVisionLoraScale = 2.0;  // alpha / r with alpha = 2 r
   std::vector<Tensor> conv_A, conv_B;
+  // ModelConfig::speed_history > 0: the motion adaptor (4 -> state_hidden -> state_hidden -> d,
+  // ReLU, last layer zero at init) whose output is added to the critic's speed state token.
+  Mlp motion_adaptor{nullptr};
 };
 TORCH_MODULE(Critic);
 
@@ -102,7 +105,11 @@ struct FrameBatch {
   Tensor image;    // [B, 3, H, W] float, normalised to [-1, 1], BGR, model size
   Tensor targets;  // [B, n_targets, 2] ego frame, metres
   Tensor speed;    // [B] m/s
+  Tensor motion;   // [B, 4]: motion_features of each frame
 };
+// What a speed_history critic reads of the ego's motion: v - v(-0.25 s) and v(-0.25 s) - v(-0.5 s)
+// in m/s (0 where a past speed is unknown), then 1/0 for each difference being known.
+std::array<float, 4> motion_features(double speed, const std::array<double, 2>& past, const std::array<bool, 2>& known);
 struct PlanBatch {
   Tensor route;  // [B, 20, 2]
   Tensor speed;  // [B, 10, 2]
@@ -139,8 +146,9 @@ class CriticVLAImpl : public torch::nn::Module {
   // Visual + state tokens [B, Nv + Ns, d] (Stage-1 encoders).
   Tensor encode_context(const FrameBatch& in);
   // The context the critic reads: `stage1_ctx` itself, or with vision_lora_rank > 0 its own
-  // visual tokens (the convolutions with LoRA) beside Stage-1's state tokens. Differentiable in
-  // the critic's conv LoRA.
+  // visual tokens (the convolutions with LoRA) beside Stage-1's state tokens; with
+  // speed_history > 0 the motion adaptor's output of in.motion is added to the speed state token
+  // (the last). Differentiable in the critic's conv LoRA and motion adaptor.
   Tensor critic_context(const FrameBatch& in, const Tensor& stage1_ctx);
   // A0 from the context.
   PlanBatch stage1(const Tensor& ctx, bool with_lora = false);
@@ -214,6 +222,11 @@ struct Engine::Impl {
   // LoRA at B = 0, so its outputs are unchanged; its A come from torch's default seed (the global
   // RNG is left alone). Error when the model already has another rank.
   Status set_vision_lora_rank(int rank);
+  // Gives a loaded model's critic the ego's recent motion (ModelConfig::speed_history = n, a
+  // Stage-2 training option): every existing tensor copied, the new motion adaptor's last layer
+  // at zero (outputs unchanged), its other layers drawn at torch's default seed. Error when the
+  // model already has another value.
+  Status set_speed_history(int n);
   // One critic step on a single frame's context: A0 -> (critique, A1).
   PlanBatch critic_step(const Tensor& ctx, const PlanBatch& a0, const EngineSettings& s,
                         std::string* critique, bool* well_formed, int* steps, int* tokens,
@@ -244,6 +257,9 @@ struct Engine::Impl {
   const std::vector<LayerWeights>& merged_weights();  // cached until any weight changes
 
  private:
+  // Replaces the model by one of `grown_config` (which only adds critic weights) with every
+  // existing tensor copied; `what` names the change in an error.
+  Status grow(const ModelConfig& grown_config, const char* what);
   std::vector<LayerWeights> merged_;
   int64_t merged_key_ = -1;
   int64_t weights_key();

@@ -138,6 +138,7 @@ Result<OpenLoopReport> evaluate_open_loop(model::Engine& engine, const criticdri
       f.front = smp.image;
       f.speed = smp.speed;
       f.target_points = smp.target_points;
+      f.past_speed = smp.past_speed, f.past_speed_known = smp.past_speed_known;
       auto in = impl.frame_input(f);
       if (!in) return Status::error(fmt::format("sample {} ({}): {}", i, smp.route_key, in.message()));
       Tensor ctx = m.encode_context(*in);

@@ -99,6 +99,7 @@ nlohmann::json result_options(const TrainOptions& o) {
     if (o.gen_critique_share > 0) j["gen_critique_share"] = o.gen_critique_share;  // absent: 0
     if (!o.refine_reads.empty()) j["refine_reads"] = o.refine_reads;  // absent: the init's
     if (o.vision_lora_rank >= 0) j["vision_lora_rank"] = o.vision_lora_rank;  // absent: the init's
+    if (o.speed_history >= 0) j["speed_history"] = o.speed_history;  // absent: the init's
   }
   return j;
 }
@@ -150,7 +151,7 @@ Result<Batch> build_batch(const SampleSource& src, const std::vector<int64_t>& i
   Batch b;
   b.size = static_cast<int64_t>(idx.size());
   std::vector<Tensor> imgs;
-  std::vector<float> tp(static_cast<size_t>(b.size * c.n_targets * 2), 0.f), sp(static_cast<size_t>(b.size), 0.f);
+  std::vector<float> tp(static_cast<size_t>(b.size * c.n_targets * 2), 0.f), sp(static_cast<size_t>(b.size), 0.f), mo;
   std::vector<Plan> expert, rough;
   std::vector<std::string> texts;
   criticdrive::TrainSample s;
@@ -168,6 +169,7 @@ Result<Batch> build_batch(const SampleSource& src, const std::vector<int64_t>& i
       tp[static_cast<size_t>((k * c.n_targets + j) * 2 + 1)] = static_cast<float>(p.y());
     }
     sp[static_cast<size_t>(k)] = static_cast<float>(s.speed);
+    for (float x : model::motion_features(s.speed, s.past_speed, s.past_speed_known)) mo.push_back(x);
     expert.push_back(s.expert);
     rough.push_back(s.rough);
     if (with_text) {
@@ -183,6 +185,7 @@ Result<Batch> build_batch(const SampleSource& src, const std::vector<int64_t>& i
   b.frame.image = torch::cat(imgs, 0);
   b.frame.targets = torch::from_blob(tp.data(), {b.size, c.n_targets, 2}, torch::kFloat).clone();
   b.frame.speed = torch::from_blob(sp.data(), {b.size}, torch::kFloat).clone();
+  b.frame.motion = torch::from_blob(mo.data(), {b.size, 4}, torch::kFloat).clone();
   b.expert = model::make_plan_batch(expert);
   b.rough = model::make_plan_batch(rough);
   if (with_text) {
@@ -480,6 +483,9 @@ Status check_options(const TrainOptions& o) {
   if (o.vision_lora_rank >= 0 && o.stage != Stage::Stage2)
     return Status::error("--vision-lora-rank needs stage2");
   if (o.vision_lora_rank > 64) return Status::error("--vision-lora-rank: must be in 0..64");
+  if (o.speed_history >= 0 && o.stage != Stage::Stage2) return Status::error("--speed-history needs stage2");
+  if (o.speed_history > 0 && o.speed_history != 2)
+    return Status::error(fmt::format("--speed-history: expected 0 or 2, got {}", o.speed_history));
   if (o.stage == Stage::Stage2 && o.init.empty()) return Status::error("stage2: --init STAGE1_CKPT is required");
   if (o.stage == Stage::Stage2 && !o.config.empty())
     return Status::error("stage2: --config is not allowed (the architecture comes from --init)");
@@ -557,6 +563,9 @@ Result<TrainSummary> run_training(const TrainOptions& o, const SampleSource& dat
     if (made && o.vision_lora_rank >= 0)
       if (Status st = made->impl().set_vision_lora_rank(o.vision_lora_rank); !st)
         return Status::error("--vision-lora-rank: " + st.message());
+    if (made && o.speed_history >= 0)
+      if (Status st = made->impl().set_speed_history(o.speed_history); !st)
+        return Status::error("--speed-history: " + st.message());
   }
   if (!made) return Status::error((o.stage == Stage::Stage2 ? "--init: " : "") + made.message());
 

@@ -81,6 +81,9 @@ struct TrainOptions {
   // Stage-2: ModelConfig::vision_lora_rank of the trained critic (-1 keeps the --init
   // checkpoint's; R > 0 gives it its own view of the image: LoRA on the vision convolutions).
   int vision_lora_rank = -1;
+  // Stage-2: ModelConfig::speed_history of the trained critic (-1 keeps the --init checkpoint's;
+  // 2: it also reads the ego's speed 0.25 s and 0.5 s ago).
+  int speed_history = -1;
   std::string out_dir;         // checkpoints, log, state
   std::string init;            // Stage-2: the Stage-1 checkpoint to start from (required)
   std::vector<std::string> config;  // Stage-1: ModelConfig overrides "key=value"

@@ -189,6 +189,19 @@ TEST(Builder, OpenDatasetReadsSamplesWithImagesAndSplits) {
           expect_plan_eq(f.expert(), s.expert, "expert");
           ++matched;
         }
+      // The ego's speed 0.25 s and 0.5 s before: the route's frames 5 and 10 ticks earlier (the
+      // shard's frames are 5 ticks apart); unknown before the route's first frame.
+      for (size_t k = 0; k < 2; ++k) {
+        const int want = s.step - 5 * static_cast<int>(k + 1);
+        bool found = false;
+        for (const auto& f : shard->frames)
+          if (f.step == want) {
+            found = true;
+            EXPECT_EQ(s.past_speed[k], static_cast<double>(static_cast<float>(f.speed)));
+          }
+        EXPECT_EQ(s.past_speed_known[k], found) << s.step << " " << k;
+        if (!found) EXPECT_EQ(s.past_speed[k], 0.0);
+      }
     }
   }
   EXPECT_EQ(matched, 3 * kFrames);

@@ -639,6 +639,124 @@ TEST(Model, ZeroLoraLeavesStage1UnchangedAndCriticTrainingLeavesItAlone) {
   }
 }
 
+// EngineSettings::action_margin: reduce / increase speed only when its logit leads maintain's by
+// more than the margin.
+TEST(Model, ActionMarginChoosesReduceOnlyWhenItLeadsMaintainByMoreThanIt) {
+  auto e = Engine::create(small_config(), 5);
+  ASSERT_TRUE(e);
+  const auto& tk = Tokenizer::get();
+  {
+    torch::NoGradGuard ng;
+    auto& cr = e->impl().model->critic_;
+    cr->lm_w.zero_();  // logits = the bias alone: reduce leads maintain by 2, increase by 1
+    cr->lm_b.zero_();
+    cr->lm_b[tk.id(" reduce speed from ")] = 2.0;
+    cr->lm_b[tk.id(" increase speed from ")] = 1.0;
+  }
+  SensorFrame f = make_frame(3);
+  for (double margin : {0.0, 1.9, 2.1}) {
+    EngineSettings s;
+    s.action_margin = margin;
+    auto o = e->infer(f, s);
+    ASSERT_TRUE(o);
+    const std::string c = o->critique();
+    EXPECT_EQ(c.find("reduce speed from") != std::string::npos, margin < 2.0) << margin << ": " << c;
+    EXPECT_EQ(c.find("maintain speed at") != std::string::npos, margin > 2.0) << margin << ": " << c;
+    EXPECT_EQ(c.find("increase speed"), std::string::npos) << margin << ": " << c;
+    EXPECT_TRUE(o->well_formed[0]) << margin;
+  }
+  EXPECT_FALSE(EngineSettings::from_map({{"action_margin", "-0.5"}}));
+  EXPECT_FALSE(EngineSettings::from_map({{"action_margin", "inf"}}));
+  auto ok = EngineSettings::from_map({{"action_margin", "3"}});
+  ASSERT_TRUE(ok);
+  EXPECT_DOUBLE_EQ(ok->action_margin, 3.0);
+  ok->expect_beams = 4;
+  ModelConfig dc = small_config();
+  dc.refine_reads = "decisions";
+  EXPECT_EQ(ok->check_for(dc).message(),
+            "expect_beams=4 with action_margin=3: the beams weigh the critic's own probabilities, so a margin does "
+            "not apply; set one of them");
+}
+
+// The features a speed_history critic reads: the two speed changes, zero where unknown, and flags.
+TEST(Model, MotionFeaturesAreTheSpeedChangesWhereKnown) {
+  auto f = motion_features(5.0, {4.5, 4.25}, {true, true});
+  EXPECT_FLOAT_EQ(f[0], 0.5f);
+  EXPECT_FLOAT_EQ(f[1], 0.25f);
+  EXPECT_EQ(f[2], 1.f);
+  EXPECT_EQ(f[3], 1.f);
+  f = motion_features(5.0, {4.5, 4.25}, {true, false});
+  EXPECT_FLOAT_EQ(f[0], 0.5f);
+  EXPECT_EQ(f[1], 0.f);
+  EXPECT_EQ(f[3], 0.f);
+  f = motion_features(5.0, {4.5, 4.25}, {false, true});  // the older one alone says nothing
+  for (float x : f) EXPECT_EQ(x, 0.f);
+}
+
+// ModelConfig::speed_history: grown from a trained model, the critic reads its context exactly as
+// before (the motion adaptor's last layer is zero), so every output is unchanged; with weights
+// there the critic's speed state token moves with the ego's past speeds and nothing else does,
+// Stage-1 never; the checkpoint keeps it, and a model without it is another architecture.
+TEST(Model, SpeedHistoryStartsUnchangedAndMovesOnlyTheCriticsSpeedToken) {
+  auto e = Engine::create(small_config(), 3);
+  ASSERT_TRUE(e);
+  randomize_lora(*e);
+  randomize_delta_adaptors(*e);
+  SensorFrame f = make_frame(9), braking = make_frame(9);
+  braking.past_speed = {f.speed + 1.0, f.speed + 2.0};
+  braking.past_speed_known = {true, true};
+  auto before = e->infer(braking, EngineSettings{});
+  ASSERT_TRUE(before) << before.message();
+  const ParameterCounts counts = e->parameter_counts();
+  ASSERT_TRUE(e->impl().set_speed_history(2));
+  EXPECT_EQ(e->config().speed_history, 2);
+  const int64_t h = small_config().state_hidden, d = small_config().d_model;
+  EXPECT_EQ(e->parameter_counts().critic - counts.critic, (4 * h + h) + (h * h + h) + (h * d + d));
+  EXPECT_EQ(e->parameter_counts().stage1, counts.stage1);
+  ASSERT_TRUE(e->impl().set_speed_history(2));  // the same: nothing to do
+  EXPECT_EQ(e->impl().set_speed_history(0).message(), "the critic already reads a speed history of 2");
+  auto after = e->infer(braking, EngineSettings{});
+  ASSERT_TRUE(after);
+  EXPECT_TRUE(plans_equal(before->refined[0], after->refined[0]));
+  EXPECT_EQ(before->critique(), after->critique());
+
+  auto& m = *e->impl().model;
+  {
+    torch::NoGradGuard ng;
+    for (auto& p : m.critic_->motion_adaptor->parameters()) p.normal_(0.0, 0.3);
+  }
+  auto in = e->impl().frame_input(braking);
+  ASSERT_TRUE(in);
+  Tensor ctx = m.encode_context(*in);
+  Tensor own = m.critic_context(*in, ctx);
+  const int64_t n = ctx.size(1);
+  EXPECT_TRUE(torch::equal(own.narrow(1, 0, n - 1), ctx.narrow(1, 0, n - 1)));
+  EXPECT_FALSE(torch::equal(own.narrow(1, n - 1, 1), ctx.narrow(1, n - 1, 1)));
+  auto moved = e->infer(braking, EngineSettings{}), still = e->infer(f, EngineSettings{});
+  ASSERT_TRUE(moved && still);
+  EXPECT_TRUE(plans_equal(before->rough, moved->rough));  // Stage-1 does not read it
+  EXPECT_TRUE(plans_equal(moved->rough, still->rough));
+  EXPECT_GT(max_abs_diff(moved->refined[0], still->refined[0]), 0.0);  // the critic does
+
+  std::string path = tmp_path("speedhist");
+  ASSERT_TRUE(e->save(path, {}));
+  auto l2 = Engine::load(path);
+  ASSERT_TRUE(l2) << l2.message();
+  EXPECT_EQ(l2->config().speed_history, 2);
+  auto again = l2->infer(braking, EngineSettings{});
+  ASSERT_TRUE(again);
+  EXPECT_TRUE(plans_equal(moved->refined[0], again->refined[0]));
+  ModelConfig plain = small_config();
+  auto r = Engine::load(path, &plain);
+  ASSERT_FALSE(r);
+  EXPECT_NE(r.message().find("speed_history 2 vs 0"), std::string::npos) << r.message();
+  EXPECT_FALSE(small_config().to_json().contains("speed_history"));  // the paper's layout
+  ModelConfig bad = small_config();
+  bad.speed_history = 1;
+  EXPECT_EQ(bad.finalize().message(), "model config: speed_history must be 0 or 2");
+  std::remove(path.c_str());
+}
+
 // ModelConfig::vision_lora_rank: the critic computes its own visual tokens through LoRA on the
 // convolutions. Grown from a trained model with B = 0 it sees exactly Stage-1's tokens (every
 // output unchanged); with B != 0 only its visual tokens move, Stage-1 and the state tokens stay;

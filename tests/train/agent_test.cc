@@ -173,6 +173,20 @@ TEST(TrainCli, Stage1TrainsResumesAndEvalPrintsAllSections) {
       EXPECT_FALSE(opts.contains("smooth_l1_beta")) << opts.dump();
     }
   }
+  // --speed-history 2: a critic that reads the ego's past speeds; the agent fills them from the
+  // frames it has seen, eval from the samples'.
+  CliRun sh = run_cli("train stage2 --data synthetic:36 --init " + dir + "/s2d/last.ckpt --out " + dir +
+                      "/s2h --epochs 1 --batch 8 --mix base --speed-history 2");
+  ASSERT_EQ(sh.code, 0) << sh.err;
+  CliRun dh = run_cli("route run --suite smoke --route 0 --agent criticvla --seed 1 --set agent.model=" + dir +
+                      "/s2h/last.ckpt --set agent.plan_every=4 --set sim.max_ticks=40 --json");
+  EXPECT_EQ(dh.code, 0) << dh.err;
+  CliRun eh = run_cli("eval open-loop --data synthetic:36 --model " + dir + "/s2h/last.ckpt --json");
+  EXPECT_EQ(eh.code, 0) << eh.err;
+  CliRun bad_hist = run_cli("train stage2 --data synthetic:36 --init " + dir + "/last.ckpt --out " + dir +
+                            "/s2x --speed-history 3");
+  EXPECT_EQ(bad_hist.code, 2);
+  EXPECT_EQ(bad_hist.err, "criticvla: --speed-history: expected 0 or 2, got 3\n");
   CliRun bad_beta = run_cli("train stage2 --data synthetic:36 --init " + dir + "/last.ckpt --out " + dir +
                             "/s2x --smooth-l1-beta 0");
   EXPECT_EQ(bad_beta.code, 2);

@@ -366,6 +366,57 @@ TEST(Trainer, VisionLoraTrainsTheCriticsOwnViewAndLeavesStage1Alone) {
   for (const auto& d : {d1, d2, o3.out_dir, bad.out_dir}) fs::remove_all(d);
 }
 
+// --speed-history 2: the critic trained reading the ego's past speeds. Stage-1 stays bitwise
+// untouched, the motion adaptor learns (its last layer leaves zero), the value is in the
+// checkpoint's config and the manifest; the same command twice gives the same weights; the option
+// needs stage2 and a value of 0 or 2.
+TEST(Trainer, SpeedHistoryTrainsTheMotionAdaptorAndLeavesStage1Alone) {
+  MemorySampleSource src(samples(24, 6, true));
+  int known = 0;
+  for (int64_t i = 0; i < src.size(); ++i) {
+    TrainSample s;
+    ASSERT_TRUE(src.read(i, &s));
+    known += s.past_speed_known[0];
+  }
+  EXPECT_GT(known, 0);  // the synthetic samples carry a motion history
+  const std::string d1 = fresh_dir("sh_init"), d2 = fresh_dir("sh_s2");
+  ASSERT_TRUE(train_quick_stage1(src, d1));
+  TrainOptions o2 = base_options(Stage::Stage2, d2);
+  o2.init = d1 + "/last.ckpt";
+  o2.epochs = 1;
+  o2.epoch_samples = 48;
+  o2.val_fraction = 0.0;
+  o2.speed_history = 2;
+  auto r = run_training(o2, src, {{"path", "memory"}}, nullptr);
+  ASSERT_TRUE(r) << r.message();
+  model::CheckpointMeta meta;
+  auto e = model::Engine::load(d2 + "/last.ckpt", nullptr, &meta);
+  ASSERT_TRUE(e) << e.message();
+  EXPECT_EQ(e->config().speed_history, 2);
+  EXPECT_EQ(meta.manifest["train_options"]["speed_history"], 2);
+  EXPECT_GT(e->impl().model->critic_->motion_adaptor->layers.back()->weight.abs().sum().item<double>(), 0.0);
+  auto init = model::Engine::load(o2.init);
+  ASSERT_TRUE(init);
+  auto pa = init->impl().model->s1->named_parameters(true), pb = e->impl().model->s1->named_parameters(true);
+  for (const auto& p : pa) EXPECT_TRUE(torch::equal(p.value(), pb[p.key()])) << p.key();
+  TrainOptions o3 = o2;
+  o3.out_dir = fresh_dir("sh_s2b");
+  ASSERT_TRUE(run_training(o3, src, {{"path", "memory"}}, nullptr));
+  expect_same_tensors(d2 + "/last.ckpt", o3.out_dir + "/last.ckpt", "", true);
+  TrainOptions bad = base_options(Stage::Stage1, fresh_dir("sh_bad"));
+  bad.speed_history = 2;
+  auto rb = run_training(bad, src, {{"path", "memory"}}, nullptr);
+  ASSERT_FALSE(rb);
+  EXPECT_EQ(rb.message(), "--speed-history needs stage2");
+  TrainOptions bad2 = o2;
+  bad2.out_dir = bad.out_dir;
+  bad2.speed_history = 1;
+  auto rb2 = run_training(bad2, src, {{"path", "memory"}}, nullptr);
+  ASSERT_FALSE(rb2);
+  EXPECT_EQ(rb2.message(), "--speed-history: expected 0 or 2, got 1");
+  for (const auto& d : {d1, d2, o3.out_dir, bad.out_dir}) fs::remove_all(d);
+}
+
 // Interrupted after epoch 1 of 3 and resumed == 3 epochs in one go: every tensor bitwise, the log.
 TEST(Trainer, ResumeEqualsUninterrupted) {
   MemorySampleSource src(samples(30, 6, true));
