@@ -217,8 +217,9 @@ FlopsEstimate estimate_flops(const ModelConfig& c, int text_tokens) {
   const double text = text_tokens + 2;  // BOS .. EOS
   double lm = 2.0 * text * d * c.vocab_size;
   if (c.vision_lora_rank > 0) f.critic_vision = f.vision;  // LoRA merged into the kernels: same cost
-  f.critic = f.critic_vision + enc + backbone(prefix + text + na, 0) + lm + adaptor;
-  f.implicit_critic = f.critic_vision + enc + backbone(prefix + na, 0) + adaptor;
+  const double motion = c.speed_history > 0 ? 2.0 * (4 * sh + sh * sh + sh * d) : 0.0;  // one row
+  f.critic = f.critic_vision + motion + enc + backbone(prefix + text + na, 0) + lm + adaptor;
+  f.implicit_critic = f.critic_vision + motion + enc + backbone(prefix + na, 0) + adaptor;
   return f;
 }
 

@@ -214,6 +214,19 @@ TEST(ModelConfig, VisionLoraRankIsOptionalInTheJsonAndCountsTheCriticsOwnVisionP
   EXPECT_EQ(f4.stage1, f0.stage1);
   ASSERT_TRUE(d.set("vision_lora_rank", "-1"));
   EXPECT_NE(d.finalize().message().find("vision_lora_rank must be >= 0"), std::string::npos);
+  // speed_history: the same layout rules; its adaptor's one row (4 -> h -> h -> d) in both critic figures.
+  ModelConfig h = c;
+  ASSERT_TRUE(h.set("speed_history", "2"));
+  EXPECT_EQ(h.to_json()["speed_history"], 2);
+  auto hb = ModelConfig::from_json(h.to_json());
+  ASSERT_TRUE(hb) << hb.message();
+  EXPECT_EQ(hb->speed_history, 2);
+  EXPECT_EQ(h.diff(c), "speed_history 2 vs 0");
+  const auto fh = estimate_flops(h, 30);
+  const double sh = c.state_hidden, dm = c.d_model;
+  EXPECT_DOUBLE_EQ(fh.critic - f0.critic, 2.0 * (4 * sh + sh * sh + sh * dm));
+  EXPECT_DOUBLE_EQ(fh.implicit_critic - f0.implicit_critic, 2.0 * (4 * sh + sh * sh + sh * dm));
+  EXPECT_EQ(fh.stage1, f0.stage1);
 }
 
 TEST(ModelConfig, FinalizeRejectsBadCombinations) {
