@@ -2,6 +2,8 @@
 // Stage-2 leaves Stage-1 alone, the open-loop eval. Small architecture, one core, no timing asserts.
 #include <fmt/format.h>
 #include <gtest/gtest.h>
+#include <optional>
+#include <functional>
 #include <unistd.h>
 
 #include <cmath>
@@ -328,48 +330,62 @@ TEST(Trainer, GeneratedCritiqueShareIsDeterministicAndChangesTheRefinement) {
   for (const auto& d : {d1, a, b, z, bad.out_dir}) fs::remove_all(d);
 }
 
-// --vision-lora-rank: the critic trained with its own view of the image. Stage-1 stays bitwise
-// untouched, the conv LoRA learns, the rank is in the checkpoint's config and the manifest; the
-// option needs stage2.
-TEST(Trainer, VisionLoraTrainsTheCriticsOwnViewAndLeavesStage1Alone) {
-  MemorySampleSource src(samples(24, 6, true));
-  const std::string d1 = fresh_dir("vl_init"), d2 = fresh_dir("vl_s2");
+// A Stage-2 option that grows the critic (`grow` sets it on the options), trained for one short
+// epoch from a fresh Stage-1: Stage-1's tensors stay bitwise those of the init and the same
+// command twice gives the same weights, the grown ones included. Leaves the result in *out and
+// *meta; `dirs` gets the folders to remove.
+void train_grown_critic(const MemorySampleSource& src, const std::string& name,
+                        const std::function<void(TrainOptions&)>& grow, std::optional<model::Engine>* out,
+                        model::CheckpointMeta* meta, std::vector<std::string>* dirs) {
+  const std::string d1 = fresh_dir(name + "_init"), d2 = fresh_dir(name + "_s2"), d3 = fresh_dir(name + "_s2b");
+  *dirs = {d1, d2, d3};
   ASSERT_TRUE(train_quick_stage1(src, d1));
   TrainOptions o2 = base_options(Stage::Stage2, d2);
   o2.init = d1 + "/last.ckpt";
   o2.epochs = 1;
   o2.epoch_samples = 48;
   o2.val_fraction = 0.0;
-  o2.vision_lora_rank = 2;
+  grow(o2);
   auto r = run_training(o2, src, {{"path", "memory"}}, nullptr);
   ASSERT_TRUE(r) << r.message();
-  model::CheckpointMeta meta;
-  auto e = model::Engine::load(d2 + "/last.ckpt", nullptr, &meta);
+  auto e = model::Engine::load(d2 + "/last.ckpt", nullptr, meta);
   ASSERT_TRUE(e) << e.message();
-  EXPECT_EQ(e->config().vision_lora_rank, 2);
-  EXPECT_EQ(meta.manifest["train_options"]["vision_lora_rank"], 2);
-  for (const auto& b : e->impl().model->critic_->conv_B) EXPECT_GT(b.abs().sum().item<double>(), 0.0);
   auto init = model::Engine::load(o2.init);  // fewer tensors: compared by hand
   ASSERT_TRUE(init);
   auto pa = init->impl().model->s1->named_parameters(true), pb = e->impl().model->s1->named_parameters(true);
   for (const auto& p : pa) EXPECT_TRUE(torch::equal(p.value(), pb[p.key()])) << p.key();
-  // The same command twice: the same weights, the new LoRA's A included.
   TrainOptions o3 = o2;
-  o3.out_dir = fresh_dir("vl_s2b");
+  o3.out_dir = d3;
   ASSERT_TRUE(run_training(o3, src, {{"path", "memory"}}, nullptr));
-  expect_same_tensors(d2 + "/last.ckpt", o3.out_dir + "/last.ckpt", "", true);
+  expect_same_tensors(d2 + "/last.ckpt", d3 + "/last.ckpt", "", true);
+  out->emplace(std::move(*e));
+}
+
+// --vision-lora-rank: the critic trained with its own view of the image. Stage-1 stays bitwise
+// untouched, the conv LoRA learns, the rank is in the checkpoint's config and the manifest; the
+// option needs stage2.
+TEST(Trainer, VisionLoraTrainsTheCriticsOwnViewAndLeavesStage1Alone) {
+  MemorySampleSource src(samples(24, 6, true));
+  std::optional<model::Engine> e;
+  model::CheckpointMeta meta;
+  std::vector<std::string> dirs;
+  train_grown_critic(src, "vl", [](TrainOptions& o) { o.vision_lora_rank = 2; }, &e, &meta, &dirs);
+  ASSERT_TRUE(e);
+  EXPECT_EQ(e->config().vision_lora_rank, 2);
+  EXPECT_EQ(meta.manifest["train_options"]["vision_lora_rank"], 2);
+  for (const auto& b : e->impl().model->critic_->conv_B) EXPECT_GT(b.abs().sum().item<double>(), 0.0);
   TrainOptions bad = base_options(Stage::Stage1, fresh_dir("vl_bad"));
   bad.vision_lora_rank = 2;
   auto rb = run_training(bad, src, {{"path", "memory"}}, nullptr);
   ASSERT_FALSE(rb);
   EXPECT_EQ(rb.message(), "--vision-lora-rank needs stage2");
-  for (const auto& d : {d1, d2, o3.out_dir, bad.out_dir}) fs::remove_all(d);
+  dirs.push_back(bad.out_dir);
+  for (const auto& d : dirs) fs::remove_all(d);
 }
 
 // --speed-history 2: the critic trained reading the ego's past speeds. Stage-1 stays bitwise
 // untouched, the motion adaptor learns (its last layer leaves zero), the value is in the
-// checkpoint's config and the manifest; the same command twice gives the same weights; the option
-// needs stage2 and a value of 0 or 2.
+// checkpoint's config and the manifest; the option needs stage2 and a value of 0 or 2.
 TEST(Trainer, SpeedHistoryTrainsTheMotionAdaptorAndLeavesStage1Alone) {
   MemorySampleSource src(samples(24, 6, true));
   int known = 0;
@@ -379,42 +395,27 @@ TEST(Trainer, SpeedHistoryTrainsTheMotionAdaptorAndLeavesStage1Alone) {
     known += s.past_speed_known[0];
   }
   EXPECT_GT(known, 0);  // the synthetic samples carry a motion history
-  const std::string d1 = fresh_dir("sh_init"), d2 = fresh_dir("sh_s2");
-  ASSERT_TRUE(train_quick_stage1(src, d1));
-  TrainOptions o2 = base_options(Stage::Stage2, d2);
-  o2.init = d1 + "/last.ckpt";
-  o2.epochs = 1;
-  o2.epoch_samples = 48;
-  o2.val_fraction = 0.0;
-  o2.speed_history = 2;
-  auto r = run_training(o2, src, {{"path", "memory"}}, nullptr);
-  ASSERT_TRUE(r) << r.message();
+  std::optional<model::Engine> e;
   model::CheckpointMeta meta;
-  auto e = model::Engine::load(d2 + "/last.ckpt", nullptr, &meta);
-  ASSERT_TRUE(e) << e.message();
+  std::vector<std::string> dirs;
+  train_grown_critic(src, "sh", [](TrainOptions& o) { o.speed_history = 2; }, &e, &meta, &dirs);
+  ASSERT_TRUE(e);
   EXPECT_EQ(e->config().speed_history, 2);
   EXPECT_EQ(meta.manifest["train_options"]["speed_history"], 2);
   EXPECT_GT(e->impl().model->critic_->motion_adaptor->layers.back()->weight.abs().sum().item<double>(), 0.0);
-  auto init = model::Engine::load(o2.init);
-  ASSERT_TRUE(init);
-  auto pa = init->impl().model->s1->named_parameters(true), pb = e->impl().model->s1->named_parameters(true);
-  for (const auto& p : pa) EXPECT_TRUE(torch::equal(p.value(), pb[p.key()])) << p.key();
-  TrainOptions o3 = o2;
-  o3.out_dir = fresh_dir("sh_s2b");
-  ASSERT_TRUE(run_training(o3, src, {{"path", "memory"}}, nullptr));
-  expect_same_tensors(d2 + "/last.ckpt", o3.out_dir + "/last.ckpt", "", true);
   TrainOptions bad = base_options(Stage::Stage1, fresh_dir("sh_bad"));
   bad.speed_history = 2;
   auto rb = run_training(bad, src, {{"path", "memory"}}, nullptr);
   ASSERT_FALSE(rb);
   EXPECT_EQ(rb.message(), "--speed-history needs stage2");
-  TrainOptions bad2 = o2;
-  bad2.out_dir = bad.out_dir;
+  TrainOptions bad2 = base_options(Stage::Stage2, bad.out_dir);
+  bad2.init = dirs[0] + "/last.ckpt";
   bad2.speed_history = 1;
   auto rb2 = run_training(bad2, src, {{"path", "memory"}}, nullptr);
   ASSERT_FALSE(rb2);
   EXPECT_EQ(rb2.message(), "--speed-history: expected 0 or 2, got 1");
-  for (const auto& d : {d1, d2, o3.out_dir, bad.out_dir}) fs::remove_all(d);
+  dirs.push_back(bad.out_dir);
+  for (const auto& d : dirs) fs::remove_all(d);
 }
 
 // Interrupted after epoch 1 of 3 and resumed == 3 epochs in one go: every tensor bitwise, the log.
