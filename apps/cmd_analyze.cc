@@ -50,6 +50,7 @@ Result<train::TheoremFrame> read_theorem_frame(const dataset::DatasetFile& d, co
   t.route_key = d.route_key_at(d.frame_route(f));
   t.input.time = fr.time, t.input.step = fr.step, t.input.front = fr.image, t.input.speed = fr.speed;
   t.input.target_points = fr.target_points;
+  d.past_speeds(f, &t.input.past_speed, &t.input.past_speed_known);
   t.scene = fr.scene;
   for (int64_t i : p.samples[static_cast<size_t>(k)]) t.actions.push_back(d.rough(i));
   return t;

@@ -197,13 +197,7 @@ Status DatasetFile::read(int64_t i, criticdrive::TrainSample* out) const {
   out->route_key = route_keys_[frame_route_[f]];
   out->step = frame_step_[f];
   out->speed = frame_speed_[f];
-  // The route's frames are consecutive rows in step order; kept frames are 5 ticks (0.25 s) apart.
-  for (int64_t k = 1; k <= 2; ++k) {
-    const int64_t p = f - k;
-    const bool known = p >= 0 && frame_route_[p] == frame_route_[f] && frame_step_[p] == frame_step_[f] - 5 * k;
-    out->past_speed_known[static_cast<size_t>(k - 1)] = known;
-    out->past_speed[static_cast<size_t>(k - 1)] = known ? frame_speed_[p] : 0.0;
-  }
+  past_speeds(f, &out->past_speed, &out->past_speed_known);
   out->target_points.clear();
   for (int k = 0; k < kTargetPoints; ++k)
     out->target_points.emplace_back(frame_targets_[f * 8 + 2 * k], frame_targets_[f * 8 + 2 * k + 1]);
@@ -213,6 +207,16 @@ Status DatasetFile::read(int64_t i, criticdrive::TrainSample* out) const {
   out->perturbation = sample_perturbation(perturbation_[i]);
   out->weight = weight_[i];
   return Status::ok();
+}
+
+void DatasetFile::past_speeds(int64_t f, std::array<double, 2>* speed, std::array<bool, 2>* known) const {
+  // The route's frames are consecutive rows in step order; kept frames are 5 ticks (0.25 s) apart.
+  for (int64_t k = 1; k <= 2; ++k) {
+    const int64_t p = f - k;
+    const bool is = p >= 0 && frame_route_[p] == frame_route_[f] && frame_step_[p] == frame_step_[f] - 5 * k;
+    (*known)[static_cast<size_t>(k - 1)] = is;
+    (*speed)[static_cast<size_t>(k - 1)] = is ? frame_speed_[p] : 0.0;
+  }
 }
 
 Status DatasetFile::read_frame(int64_t f, FrameRecord* out) const {

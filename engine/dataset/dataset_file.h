@@ -170,6 +170,9 @@ class DatasetFile : public criticdrive::SampleSource {
   Split route_split(int64_t r) const { return static_cast<Split>(route_split_[r]); }
   int64_t frames() const { return static_cast<int64_t>(frame_route_.size()); }
   int32_t frame_route(int64_t f) const { return frame_route_[f]; }
+  // The ego's speed 0.25 s and 0.5 s before frame f (TrainSample::past_speed): the route's frames
+  // 5 and 10 ticks earlier, which are the rows just before it; unknown (0) where there is none.
+  void past_speeds(int64_t f, std::array<double, 2>* speed, std::array<bool, 2>* known) const;
   bool frame_junction(int64_t f) const { return junction_[f] != 0; }
   bool frame_stopping(int64_t f) const { return stopping_[f] != 0; }
   // A whole frame (image, scene with actors); scene.lanes is null (built datasets keep no map).
