@@ -114,6 +114,10 @@ struct Image {
 };
 
 // What a sensor-only agent receives each step.
+// SensorFrame::past_speed's spacing: 5 ticks at 20 Hz = 0.25 s, the spacing of the dataset's kept
+// frames (sim.collect.every's default).
+constexpr int kPastSpeedTicks = 5;
+
 struct SensorFrame {
   double time = 0.0;
   int step = 0;
@@ -127,7 +131,8 @@ struct SensorFrame {
   std::vector<Vec2> target_points;
   // The ego's speed 0.25 s and 0.5 s before this frame (odometry), where known. The simulator
   // leaves them unknown; the model agent fills them from the frames it has seen, for a critic
-  // that reads the ego's recent motion (ModelConfig::speed_history).
+  // that reads the ego's recent motion (ModelConfig::speed_history). past_speed[k] is the speed
+  // (k + 1) * kPastSpeedTicks ticks before `step`.
   std::array<double, 2> past_speed{};
   std::array<bool, 2> past_speed_known{};
 };

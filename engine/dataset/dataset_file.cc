@@ -210,10 +210,12 @@ Status DatasetFile::read(int64_t i, criticdrive::TrainSample* out) const {
 }
 
 void DatasetFile::past_speeds(int64_t f, std::array<double, 2>* speed, std::array<bool, 2>* known) const {
-  // The route's frames are consecutive rows in step order; kept frames are 5 ticks (0.25 s) apart.
+  // The route's frames are consecutive rows in step order, so the ones kPastSpeedTicks and twice
+  // that earlier are the rows just before, when the collection kept them.
   for (int64_t k = 1; k <= 2; ++k) {
     const int64_t p = f - k;
-    const bool is = p >= 0 && frame_route_[p] == frame_route_[f] && frame_step_[p] == frame_step_[f] - 5 * k;
+    const bool is =
+        p >= 0 && frame_route_[p] == frame_route_[f] && frame_step_[p] == frame_step_[f] - kPastSpeedTicks * k;
     (*known)[static_cast<size_t>(k - 1)] = is;
     (*speed)[static_cast<size_t>(k - 1)] = is ? frame_speed_[p] : 0.0;
   }

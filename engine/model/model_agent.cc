@@ -8,9 +8,9 @@
 
 #include <algorithm>
 #include <array>
-#include <deque>
 #include <cmath>
 #include <cstdlib>
+#include <deque>
 #include <filesystem>
 #include <map>
 #include <optional>
@@ -50,9 +50,10 @@ class ModelAgent : public Agent {
 
   Status setup(const AgentContext& ctx) override {
     const std::string me = name();
-    static const char* known[] = {"model",      "mode",  "steps", "noise",      "noise_seed",      "decode", "kv_cache",
-                                  "max_text",   "gate",  "risk_margin",  "action_margin",  "speed_merge", "plan_every", "creep", "speed",
-                                  "checkpoint", "checkpoint_epoch", "expect_beams"};
+    static const char* known[] = {"model",       "mode",          "steps",       "noise",      "noise_seed",
+                                  "decode",      "kv_cache",      "max_text",    "gate",       "risk_margin",
+                                  "action_margin", "speed_merge", "plan_every",  "creep",      "speed",
+                                  "checkpoint",  "checkpoint_epoch", "expect_beams"};
     std::map<std::string, std::string> engine_keys;
     for (const auto& [k, v] : ctx.settings) {
       if (std::find_if(std::begin(known), std::end(known), [&](const char* n) { return k == n; }) == std::end(known))
@@ -189,17 +190,15 @@ class ModelAgent : public Agent {
   }
 
  private:
-  // The ego's speed at the last ticks (step, speed), for SensorFrame::past_speed: 0.25 s and
-  // 0.5 s back are 5 and 10 ticks at 20 Hz, the spacing of the dataset's kept frames.
-  static constexpr int kPastTicks = 5;
+  // The ego's speed at the last ticks (step, speed), for SensorFrame::past_speed.
   void remember_speed(const SensorFrame& f) {
     speeds_.emplace_back(f.step, f.speed);
-    while (speeds_.size() > 2 * kPastTicks + 1) speeds_.pop_front();
+    while (speeds_.size() > 2 * kPastSpeedTicks + 1) speeds_.pop_front();
   }
   SensorFrame with_past_speeds(const SensorFrame& f) const {
     SensorFrame out = f;
     for (size_t k = 0; k < 2; ++k) {
-      const int want = f.step - kPastTicks * static_cast<int>(k + 1);
+      const int want = f.step - kPastSpeedTicks * static_cast<int>(k + 1);
       for (const auto& [step, v] : speeds_)
         if (step == want) out.past_speed[k] = v, out.past_speed_known[k] = true;
     }

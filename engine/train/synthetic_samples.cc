@@ -24,9 +24,13 @@ std::vector<criticdrive::TrainSample> synthetic_samples(const SyntheticSpec& spe
     s.route_key = fmt::format("synthetic/{}", i % std::max(1, spec.routes));
     s.step = i / std::max(1, spec.routes);
     s.speed = in.ego_speed;
-    if (s.step > 0)  // some motion history, so a speed_history critic has something to read
-      for (size_t k = 0; k < 2; ++k)
-        s.past_speed_known[k] = true, s.past_speed[k] = std::max(0.0, in.ego_speed - 0.3 * static_cast<double>(k + 1) * ((i % 3) - 1));
+    if (s.step > 0) {  // some motion history, so a speed_history critic has something to read
+      const double accel = 0.3 * ((i % 3) - 1);  // m/s per 0.25 s: braking, steady or speeding up
+      for (size_t k = 0; k < 2; ++k) {
+        s.past_speed_known[k] = true;
+        s.past_speed[k] = std::max(0.0, in.ego_speed - accel * static_cast<double>(k + 1));
+      }
+    }
     s.target_points = {in.expert.route[9], in.expert.route[19]};
     s.expert = in.expert;
     if (s.kind == SampleKind::GT) in.rough = in.expert;
