@@ -51,7 +51,7 @@ void add_eval_commands(CLI::App& app) {
   auto* ev = app.add_subcommand("eval", "Evaluate checkpoints");
   ev->require_subcommand(1);
   struct Opts {
-    std::string data, model, split = "val", decode = "constrained", gate = "off", speed_merge = "refined", route_keys,
+    std::string data, model, split = "val", decode = "constrained", gate = "off", speed_merge = "refined", route_merge = "refined", route_keys,
         dump;
     int64_t max_samples = 0;
     int expect_beams = 0;
@@ -72,6 +72,8 @@ void add_eval_commands(CLI::App& app) {
   ol->add_option("--gate", o->gate, "off (default) or risk: keep A0 when the critique flags no risk");
   ol->add_option("--speed-merge", o->speed_merge,
                  "refined (default) or slower: keep the input's speed points where the refined ones are faster");
+  ol->add_option("--route-merge", o->route_merge,
+                 "refined (default) or flagged: keep the input's route unless the critique flags a direction risk");
   ol->add_option("--risk-margin", o->risk_margin, "A risk is flagged only when True's logit exceeds False's by this (default 0)")
       ->check(CLI::Range(0.0, 100.0));
   ol->add_option("--action-margin", o->action_margin,
@@ -96,10 +98,11 @@ void add_eval_commands(CLI::App& app) {
     auto settings = model::EngineSettings::from_map({{"decode", o->decode},
                                                      {"gate", o->gate},
                                                      {"speed_merge", o->speed_merge},
+                                                     {"route_merge", o->route_merge},
                                                      {"risk_margin", fmt::format("{}", o->risk_margin)},
                                                      {"action_margin", fmt::format("{}", o->action_margin)},
                                                      {"expect_beams", std::to_string(o->expect_beams)}});
-    if (!settings) return fail(kExitBadInput, "--decode/--gate/--speed-merge: " + settings.message());
+    if (!settings) return fail(kExitBadInput, "--decode/--gate/--speed-merge/--route-merge: " + settings.message());
     std::error_code ec;
     if (!std::filesystem::is_regular_file(o->model, ec)) return fail(kExitBadInput, "--model " + o->model + ": no such file");
     model::CheckpointMeta meta;

@@ -221,6 +221,10 @@ void add_train_commands(CLI::App& app) {
   s2->add_option("--speed-history", o2->opt.speed_history,
                  "2: the critic also reads the ego's speed 0.25 s and 0.5 s ago (0: one frame, as Stage-1; "
                  "default: the --init checkpoint's)");
+  s2->add_option("--train-only", o2->opt.train_only,
+                 "Train only the critic parameters whose names start with one of these comma-separated prefixes, "
+                 "e.g. motion_adaptor (default: the whole critic)")
+      ->delimiter(',');
   s2->add_option("--w-lang", o2->opt.w_lang, "Loss weight of the critique cross-entropy (default 1)")
       ->check(CLI::Range(0.0, 1e6));
   s2->callback([o2] { run_train(*o2); });

@@ -273,6 +273,10 @@ Result<EngineSettings> EngineSettings::from_map(const std::map<std::string, std:
         if (v == "refined") s.slower_speed_only = false;
         else if (v == "slower") s.slower_speed_only = true;
         else return bad(k, v, "refined or slower");
+      } else if (k == "route_merge") {
+        if (v == "refined") s.route_when_flagged = false;
+        else if (v == "flagged") s.route_when_flagged = true;
+        else return bad(k, v, "refined or flagged");
       } else if (k == "risk_margin") {
         s.risk_margin = std::stod(v, &used);
         if (used != v.size() || !(s.risk_margin >= 0) || !std::isfinite(s.risk_margin))
@@ -299,6 +303,8 @@ Result<EngineSettings> EngineSettings::from_map(const std::map<std::string, std:
 Status EngineSettings::check_for(const ModelConfig& c) const {
   if (expect_beams < 0 || expect_beams > kMaxExpectBeams)
     return Status::error(fmt::format("expect_beams={}: expected an integer in 0..{}", expect_beams, kMaxExpectBeams));
+  if (route_when_flagged && mode == CriticMode::Implicit)
+    return Status::error("route_merge=flagged: an implicit critic writes no critique to flag a direction risk in");
   if (expect_beams == 0 || mode != CriticMode::Language) return Status::ok();
   if (c.refine_reads != "decisions")
     return Status::error(fmt::format("expect_beams={}: the model's refinement reads refine_reads = {} of the critique; "

@@ -126,6 +126,13 @@ struct EngineSettings {
   // kept either way). Off by default (the paper drives the refined plan as it is). Why: in closed
   // loop the critic's worst mistakes are un-braking Stage-1's brakes for a pedestrian or a car.
   bool slower_speed_only = false;
+  // The critic moves the route only where it criticises it: after each refinement step the refined
+  // route points are kept only when the step's critique flags a direction risk
+  // (`critique_flags_direction`); otherwise the step's input route is kept (the refined speed
+  // points are kept either way). Off by default (the paper drives the refined plan as it is). Why:
+  // on plans it finds no lateral fault in, the refinement's route moves are noise (it moves even the
+  // expert's own route by 5 to 9 cm), so they only add error to the model's own plans.
+  bool route_when_flagged = false;
   // Expected refinement over the critic's own uncertainty: with K > 0, the refinement is run on
   // each of the K most probable decision prefixes of the critique (beam search over the six risks
   // and reduce / increase / maintain, template tokens forced, probabilities renormalised over the
@@ -138,12 +145,12 @@ struct EngineSettings {
 
   // From agent/campaign settings: mode=stage1|critic|implicit, steps=K (0: Stage-1 only), noise=SIGMA,
   // noise_seed=N, decode=constrained|free, kv_cache=true|false, max_text=N, gate=off|risk,
-  // risk_margin=M, action_margin=M, speed_merge=refined|slower, expect_beams=K. Unknown keys are left alone (the
-  // agent has its own); bad values -> one-line error.
+  // risk_margin=M, action_margin=M, speed_merge=refined|slower, route_merge=refined|flagged, expect_beams=K.
+  // Unknown keys are left alone (the agent has its own); bad values -> one-line error.
   static Result<EngineSettings> from_map(const std::map<std::string, std::string>& kv);
   // The combinations a model cannot run, as a one-line error: expect_beams with a refinement that
   // reads the whole critique, or together with risk_margin or action_margin (the beams score the
-  // raw decisions).
+  // raw decisions); route_merge=flagged with an implicit critic (it writes no critique).
   Status check_for(const ModelConfig& c) const;
 };
 

@@ -52,7 +52,7 @@ class ModelAgent : public Agent {
     const std::string me = name();
     static const char* known[] = {"model",       "mode",          "steps",       "noise",      "noise_seed",
                                   "decode",      "kv_cache",      "max_text",    "gate",       "risk_margin",
-                                  "action_margin", "speed_merge", "plan_every",  "creep",      "speed",
+                                  "action_margin", "speed_merge", "route_merge", "plan_every", "creep",      "speed",
                                   "checkpoint",  "checkpoint_epoch", "expect_beams"};
     std::map<std::string, std::string> engine_keys;
     for (const auto& [k, v] : ctx.settings) {

@@ -28,6 +28,9 @@
 //   action_margin logit margin reduce / increase speed need over maintain (default 0)
 //   speed_merge refined | slower: with slower the critic may slow the plan, never speed it up
 //               (EngineSettings::slower_speed_only; default refined, the paper's)
+//   route_merge refined | flagged: with flagged the refined route is driven only when the critique
+//               flags a direction risk, Stage-1's route otherwise (EngineSettings::route_when_flagged;
+//               default refined, the paper's)
 //   expect_beams K: A1 = the probability-weighted mean of the refinements of the K most probable
 //               decision prefixes (EngineSettings::expect_beams; default 0: the greedy critique's;
 //               needs a model with refine_reads = decisions)

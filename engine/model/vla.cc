@@ -542,6 +542,10 @@ Plan plan_from(const PlanBatch& b, int64_t index) {
   return p;
 }
 
+bool critique_flags_direction(const std::string& critique) {
+  return critique.find("direction=True") != std::string::npos;
+}
+
 PlanBatch keep_slower_speed(const PlanBatch& input, PlanBatch refined) {
   // The controller's desired speed up to its constant gap: |W[to] - W[from]|.
   auto desired = [](const Tensor& speed) {
@@ -677,7 +681,12 @@ PlanBatch Engine::Impl::critic_step(const Tensor& ctx, const PlanBatch& a0, cons
   const int64_t na = kRoutePoints + kSpeedPoints;
   const auto& w = merged_weights();
   Tensor queries = m.critic_->refine_queries.unsqueeze(0);
-  auto finish = [&](PlanBatch a1) { return s.slower_speed_only ? keep_slower_speed(a0, std::move(a1)) : a1; };
+  std::string text;  // the generated critique (empty in implicit mode)
+  auto finish = [&](PlanBatch a1) {
+    if (s.slower_speed_only) a1 = keep_slower_speed(a0, std::move(a1));
+    if (s.route_when_flagged && !critique_flags_direction(text)) a1.route = a0.route.clone();
+    return a1;
+  };
   if (s.mode == CriticMode::Implicit) {
     Tensor x = torch::cat({m.critic_prefix(ctx, a0, CriticMode::Implicit), queries}, 1);
     const int64_t T = x.size(1);
@@ -790,12 +799,12 @@ PlanBatch Engine::Impl::critic_step(const Tensor& ctx, const PlanBatch& a0, cons
     }
   }
   std::vector<int> text_ids(ids.begin() + 1, ids.end() - 1);
-  std::string text = Tokenizer::get().decode(text_ids);
+  text = Tokenizer::get().decode(text_ids);
   if (well_formed) *well_formed = ok && well_formed_ids(ids);
   if (tokens) *tokens += static_cast<int>(text_ids.size());
   if (trace) trace->ids = ids;
   const bool keep_a0 = s.gate_on_risk && text.find("=True") == std::string::npos;
-  if (critique) *critique = std::move(text);
+  if (critique) *critique = text;
   if (keep_a0) return a0;
   if (s.expect_beams > 0) {
     const int64_t P = prefix.size(1);

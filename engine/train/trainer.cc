@@ -100,6 +100,7 @@ nlohmann::json result_options(const TrainOptions& o) {
     if (!o.refine_reads.empty()) j["refine_reads"] = o.refine_reads;  // absent: the init's
     if (o.vision_lora_rank >= 0) j["vision_lora_rank"] = o.vision_lora_rank;  // absent: the init's
     if (o.speed_history >= 0) j["speed_history"] = o.speed_history;  // absent: the init's
+    if (!o.train_only.empty()) j["train_only"] = o.train_only;  // absent: the whole critic
   }
   return j;
 }
@@ -197,6 +198,25 @@ Result<Batch> build_batch(const SampleSource& src, const std::vector<int64_t>& i
   return b;
 }
 
+// TrainOptions::train_only: a critic parameter is trained when its name starts with a prefix.
+bool trained_by(const std::vector<std::string>& prefixes, const std::string& name) {
+  return std::any_of(prefixes.begin(), prefixes.end(), [&](const std::string& p) { return name.rfind(p, 0) == 0; });
+}
+
+// Every --train-only prefix must name at least one critic parameter (a typo would train nothing).
+Status check_train_only(const std::vector<std::string>& prefixes, model::CriticVLAImpl& m) {
+  std::set<std::string> parts;  // the critic's top-level parts, for the message
+  for (const auto& p : m.critic_->named_parameters()) parts.insert(p.key().substr(0, p.key().find('.')));
+  for (const auto& prefix : prefixes) {
+    bool any = false;
+    for (const auto& p : m.critic_->named_parameters()) any = any || trained_by({prefix}, p.key());
+    if (prefix.empty() || !any)
+      return Status::error(fmt::format("--train-only '{}': no critic parameter's name starts with it (its parts: {})",
+                                       prefix, fmt::join(parts, ", ")));
+  }
+  return Status::ok();
+}
+
 // Mean over points of the Euclidean distance, summed over the batch.
 double l2_sum(const Tensor& pred, const Tensor& gt) {
   return (pred - gt).norm(2, -1).mean(1).sum().item<double>();
@@ -213,8 +233,15 @@ class Loop {
     auto& m = model();
     const bool s2 = o.stage == Stage::Stage2;
     for (auto& p : m.s1->parameters()) p.set_requires_grad(!s2);
-    for (auto& p : m.critic_->parameters()) p.set_requires_grad(s2);
-    params_ = s2 ? m.critic_->parameters() : m.s1->parameters();
+    if (s2) {
+      for (const auto& p : m.critic_->named_parameters()) {
+        const bool on = o.train_only.empty() || trained_by(o.train_only, p.key());
+        p.value().set_requires_grad(on);
+        if (on) params_.push_back(p.value());
+      }
+    } else {
+      params_ = m.s1->parameters();
+    }
     torch::optim::AdamWOptions ao(o.lr);
     ao.betas(std::make_tuple(o.beta1, o.beta2)).weight_decay(o.weight_decay);
     opt_ = std::make_unique<torch::optim::AdamW>(params_, ao);
@@ -486,6 +513,7 @@ Status check_options(const TrainOptions& o) {
   if (o.speed_history >= 0 && o.stage != Stage::Stage2) return Status::error("--speed-history needs stage2");
   if (o.speed_history > 0 && o.speed_history != 2)
     return Status::error(fmt::format("--speed-history: expected 0 or 2, got {}", o.speed_history));
+  if (!o.train_only.empty() && o.stage != Stage::Stage2) return Status::error("--train-only needs stage2");
   if (o.stage == Stage::Stage2 && o.init.empty()) return Status::error("stage2: --init STAGE1_CKPT is required");
   if (o.stage == Stage::Stage2 && !o.config.empty())
     return Status::error("stage2: --config is not allowed (the architecture comes from --init)");
@@ -568,6 +596,8 @@ Result<TrainSummary> run_training(const TrainOptions& o, const SampleSource& dat
         return Status::error("--speed-history: " + st.message());
   }
   if (!made) return Status::error((o.stage == Stage::Stage2 ? "--init: " : "") + made.message());
+  if (!o.train_only.empty())
+    if (Status st = check_train_only(o.train_only, *made->impl().model); !st) return st;
 
   int start_epoch = 1;
   int64_t global_step = 0;

@@ -84,6 +84,11 @@ struct TrainOptions {
   // Stage-2: ModelConfig::speed_history of the trained critic (-1 keeps the --init checkpoint's;
   // 2: it also reads the ego's speed 0.25 s and 0.5 s ago).
   int speed_history = -1;
+  // Stage-2: train only the critic parameters whose names (CriticImpl::named_parameters, e.g.
+  // "motion_adaptor.layers.0.weight") start with one of these prefixes; the rest of the critic
+  // stays as --init has it, like Stage-1. Empty (default): the whole critic. Why: a new part (the
+  // motion adaptor) can be fitted to a trained critic without moving the weights that drive it.
+  std::vector<std::string> train_only;
   std::string out_dir;         // checkpoints, log, state
   std::string init;            // Stage-2: the Stage-1 checkpoint to start from (required)
   std::vector<std::string> config;  // Stage-1: ModelConfig overrides "key=value"

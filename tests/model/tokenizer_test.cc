@@ -289,6 +289,21 @@ TEST(EngineSettings, FromMap) {
   auto bad_merge = EngineSettings::from_map({{"speed_merge", "faster"}});
   ASSERT_FALSE(bad_merge);
   EXPECT_NE(bad_merge.message().find("speed_merge=faster"), std::string::npos);
+  EXPECT_FALSE(EngineSettings{}.route_when_flagged);
+  EXPECT_TRUE(EngineSettings::from_map({{"route_merge", "flagged"}})->route_when_flagged);
+  EXPECT_FALSE(EngineSettings::from_map({{"route_merge", "refined"}})->route_when_flagged);
+  auto bad_route = EngineSettings::from_map({{"route_merge", "sideways"}});
+  ASSERT_FALSE(bad_route);
+  EXPECT_NE(bad_route.message().find("route_merge=sideways: expected refined or flagged"), std::string::npos);
+  // An implicit critic writes no critique to read the direction risk from.
+  EngineSettings implicit_flagged;
+  implicit_flagged.mode = CriticMode::Implicit;
+  implicit_flagged.route_when_flagged = true;
+  Status refused = implicit_flagged.check_for(ModelConfig{});
+  ASSERT_FALSE(refused);
+  EXPECT_NE(refused.message().find("route_merge=flagged"), std::string::npos);
+  implicit_flagged.mode = CriticMode::Language;
+  EXPECT_TRUE(implicit_flagged.check_for(ModelConfig{}));
 }
 
 }  // namespace

@@ -300,6 +300,41 @@ TEST(Model, SlowerSpeedOnlyNeverDrivesFasterThanStageOne) {
   EXPECT_GT(not_faster, 0);
 }
 
+// route_merge=flagged: the refined route is driven only when the critique flags a direction risk;
+// otherwise Stage-1's route, while the speed points are the plain refinement's either way.
+TEST(Model, RouteWhenFlaggedKeepsStageOnesRouteUnlessTheCritiqueFlagsDirection) {
+  EXPECT_TRUE(critique_flags_direction("risk: collision=False speed=True direction=True pedestrian=False"));
+  EXPECT_FALSE(critique_flags_direction("risk: collision=True speed=True direction=False pedestrian=True"));
+  EXPECT_FALSE(critique_flags_direction(""));
+  auto e = Engine::create(small_config(), 5);
+  ASSERT_TRUE(e);
+  randomize_lora(*e);
+  randomize_delta_adaptors(*e);
+  {
+    torch::NoGradGuard ng;
+    auto& cr = e->impl().model->critic_;
+    cr->lm_w.zero_();  // every risk's True leads False by exactly 3
+    cr->lm_b[Tokenizer::get().id("True")] = 3.0;
+    cr->lm_b[Tokenizer::get().id("False")] = 0.0;
+  }
+  for (double margin : {0.0, 3.1}) {  // all six flagged, none flagged
+    SCOPED_TRACE(margin);
+    EngineSettings plain, flagged;
+    plain.risk_margin = flagged.risk_margin = margin;
+    flagged.route_when_flagged = true;
+    for (uint64_t step : {1, 2}) {
+      SensorFrame f = make_frame(step);
+      auto a = e->infer(f, plain), b = e->infer(f, flagged);
+      ASSERT_TRUE(a && b);
+      EXPECT_EQ(a->critique(), b->critique());
+      EXPECT_EQ(critique_flags_direction(b->critique()), margin == 0.0) << b->critique();
+      EXPECT_FALSE(a->refined[0].route == a->rough.route);  // the refinement does move the route
+      EXPECT_TRUE(b->refined[0].route == (margin == 0.0 ? a->refined[0].route : a->rough.route));
+      EXPECT_TRUE(b->refined[0].speed == a->refined[0].speed);
+    }
+  }
+}
+
 // The risk margin: with True's logit ahead of False's by d, a margin below d still flags the
 // risks, a margin above d flags none (and the rest of the critique is still well formed).
 TEST(Model, RiskMarginFlagsARiskOnlyWhenTrueLeadsByMoreThanIt) {

@@ -187,6 +187,16 @@ TEST(TrainCli, Stage1TrainsResumesAndEvalPrintsAllSections) {
                             "/s2x --speed-history 3");
   EXPECT_EQ(bad_hist.code, 2);
   EXPECT_EQ(bad_hist.err, "criticvla: --speed-history: expected 0 or 2, got 3\n");
+  // --train-only: only the motion adaptor of a speed-history critic grown from the trained one.
+  CliRun to = run_cli("train stage2 --data synthetic:36 --init " + dir + "/s2d/last.ckpt --out " + dir +
+                      "/s2o --epochs 1 --batch 8 --mix base --speed-history 2 --train-only motion_adaptor");
+  ASSERT_EQ(to.code, 0) << to.err;
+  CliRun bad_only = run_cli("train stage2 --data synthetic:36 --init " + dir + "/s2d/last.ckpt --out " + dir +
+                            "/s2x --speed-history 2 --train-only motion_adaptor,moton");
+  EXPECT_EQ(bad_only.code, 1);
+  EXPECT_EQ(bad_only.err.rfind("criticvla: --train-only 'moton': no critic parameter's name starts with it", 0), 0u)
+      << bad_only.err;
+  EXPECT_EQ(std::count(bad_only.err.begin(), bad_only.err.end(), '\n'), 1) << bad_only.err;
   CliRun bad_beta = run_cli("train stage2 --data synthetic:36 --init " + dir + "/last.ckpt --out " + dir +
                             "/s2x --smooth-l1-beta 0");
   EXPECT_EQ(bad_beta.code, 2);
@@ -281,9 +291,38 @@ TEST(TrainCli, Stage1TrainsResumesAndEvalPrintsAllSections) {
   EXPECT_EQ(edbad.code, 2);
   EXPECT_EQ(edbad.err, "criticvla: --dump " + dir + "/no/such/dir/d.jsonl: cannot write " + dir +
                            "/no/such/dir/d.jsonl.tmp\n");
+  // --route-merge flagged: every sample whose critique flags no direction risk keeps its input route;
+  // the speed points are the plain refinement's.
+  CliRun erm = run_cli("eval open-loop --data synthetic:36 --model " + dir + "/s2/last.ckpt --route-merge flagged --dump " +
+                       dir + "/dump_rm.jsonl");
+  ASSERT_EQ(erm.code, 0) << erm.err;
+  {
+    std::ifstream plain_in(dir + "/dump.jsonl"), merged_in(dir + "/dump_rm.jsonl");
+    std::string pl, ml;
+    int kept = 0, moved = 0;
+    while (std::getline(merged_in, ml)) {
+      ASSERT_TRUE(std::getline(plain_in, pl));
+      auto p = nlohmann::json::parse(pl), m = nlohmann::json::parse(ml);
+      ASSERT_EQ(p["critique"], m["critique"]);
+      EXPECT_EQ(p["refined"]["speed"], m["refined"]["speed"]);
+      const bool flagged = m["critique"].get<std::string>().find("direction=True") != std::string::npos;
+      const auto& want = flagged ? p["refined"]["route"] : m["input"]["route"];
+      for (size_t i = 0; i < want.size(); ++i)
+        for (size_t c = 0; c < 2; ++c)
+          EXPECT_NEAR(m["refined"]["route"][i][c].get<double>(), want[i][c].get<double>(), 1e-5) << ml;
+      (flagged ? moved : kept) += 1;
+    }
+    EXPECT_GT(kept, 0);
+  }
+  CliRun erb = run_cli("eval open-loop --data synthetic:36 --model " + dir + "/s2/last.ckpt --route-merge sideways");
+  EXPECT_EQ(erb.code, 2);
+  EXPECT_EQ(erb.err, "criticvla: --decode/--gate/--speed-merge/--route-merge: setting route_merge=sideways: expected refined or flagged\n");
+  CliRun drm = run_cli(drive + "--set agent.model=" + dir + "/s2/last.ckpt --set agent.route_merge=sideways");
+  EXPECT_EQ(drm.code, 2);
+  EXPECT_NE(drm.err.find("route_merge=sideways: expected refined or flagged"), std::string::npos) << drm.err;
   CliRun esb = run_cli("eval open-loop --data synthetic:36 --model " + dir + "/s2/last.ckpt --speed-merge fastest");
   EXPECT_EQ(esb.code, 2);
-  EXPECT_EQ(esb.err, "criticvla: --decode/--gate/--speed-merge: setting speed_merge=fastest: expected refined or slower\n");
+  EXPECT_EQ(esb.err, "criticvla: --decode/--gate/--speed-merge/--route-merge: setting speed_merge=fastest: expected refined or slower\n");
   CliRun dsm = run_cli(drive + "--set agent.model=" + dir + "/s2/last.ckpt --set agent.speed_merge=fastest");
   EXPECT_EQ(dsm.code, 2);
   EXPECT_NE(dsm.err.find("speed_merge=fastest: expected refined or slower"), std::string::npos) << dsm.err;

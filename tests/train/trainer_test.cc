@@ -418,6 +418,59 @@ TEST(Trainer, SpeedHistoryTrainsTheMotionAdaptorAndLeavesStage1Alone) {
   for (const auto& d : dirs) fs::remove_all(d);
 }
 
+// --train-only motion_adaptor: a speed-history critic grown from a trained one learns its motion
+// adaptor while every other critic weight stays bitwise the --init checkpoint's; the prefixes are
+// in the manifest; a prefix that names no parameter, or a Stage-1 run, is refused.
+TEST(Trainer, TrainOnlyMovesTheNamedCriticPartsAndNothingElse) {
+  MemorySampleSource src(samples(24, 6, true));
+  std::optional<model::Engine> first;
+  model::CheckpointMeta meta;
+  std::vector<std::string> dirs;
+  train_grown_critic(src, "to_base", [](TrainOptions&) {}, &first, &meta, &dirs);  // a trained critic
+  ASSERT_TRUE(first);
+  TrainOptions o = base_options(Stage::Stage2, fresh_dir("to_s2"));
+  dirs.push_back(o.out_dir);
+  o.init = dirs[1] + "/last.ckpt";
+  o.epochs = 1;
+  o.epoch_samples = 48;
+  o.val_fraction = 0.0;
+  o.speed_history = 2;
+  o.train_only = {"motion_adaptor"};
+  auto r = run_training(o, src, {{"path", "memory"}}, nullptr);
+  ASSERT_TRUE(r) << r.message();
+  auto e = model::Engine::load(o.out_dir + "/last.ckpt", nullptr, &meta);
+  ASSERT_TRUE(e) << e.message();
+  EXPECT_EQ(meta.manifest["train_options"]["train_only"], nlohmann::json::array({"motion_adaptor"}));
+  auto before = first->impl().model->critic_->named_parameters(true);
+  int compared = 0;
+  for (const auto& p : e->impl().model->critic_->named_parameters(true)) {
+    if (p.key().rfind("motion_adaptor", 0) == 0) continue;
+    ASSERT_TRUE(before.contains(p.key())) << p.key();
+    EXPECT_TRUE(torch::equal(p.value(), before[p.key()])) << p.key();
+    ++compared;
+  }
+  EXPECT_GT(compared, 10);
+  EXPECT_GT(e->impl().model->critic_->motion_adaptor->layers.back()->weight.abs().sum().item<double>(), 0.0);
+  for (const auto& p : first->impl().model->s1->named_parameters(true))
+    EXPECT_TRUE(torch::equal(p.value(), e->impl().model->s1->named_parameters(true)[p.key()])) << p.key();
+
+  TrainOptions typo = o;
+  typo.out_dir = fresh_dir("to_typo");
+  dirs.push_back(typo.out_dir);
+  typo.train_only = {"motion_adaptor", "moton"};
+  auto rt = run_training(typo, src, {{"path", "memory"}}, nullptr);
+  ASSERT_FALSE(rt);
+  EXPECT_EQ(rt.message().rfind("--train-only 'moton': no critic parameter's name starts with it (its parts: ", 0), 0u)
+      << rt.message();
+  EXPECT_NE(rt.message().find("motion_adaptor"), std::string::npos) << rt.message();
+  TrainOptions s1 = base_options(Stage::Stage1, typo.out_dir);
+  s1.train_only = {"motion_adaptor"};
+  auto rs = run_training(s1, src, {{"path", "memory"}}, nullptr);
+  ASSERT_FALSE(rs);
+  EXPECT_EQ(rs.message(), "--train-only needs stage2");
+  for (const auto& d : dirs) fs::remove_all(d);
+}
+
 // Interrupted after epoch 1 of 3 and resumed == 3 epochs in one go: every tensor bitwise, the log.
 TEST(Trainer, ResumeEqualsUninterrupted) {
   MemorySampleSource src(samples(30, 6, true));
