@@ -71,9 +71,11 @@ void add_eval_commands(CLI::App& app) {
   ol->add_option("--decode", o->decode, "Critique decoding: constrained (default) or free");
   ol->add_option("--gate", o->gate, "off (default) or risk: keep A0 when the critique flags no risk");
   ol->add_option("--speed-merge", o->speed_merge,
-                 "refined (default) or slower: keep the input's speed points where the refined ones are faster");
+                 "refined (default), slower (keep the input's speed points where the refined ones are faster) or input "
+                 "(always keep them: refine the route only)");
   ol->add_option("--route-merge", o->route_merge,
-                 "refined (default) or flagged: keep the input's route unless the critique flags a direction risk");
+                 "refined (default), flagged (keep the input's route unless the critique flags a direction risk) or input "
+                 "(always keep it: refine the speed only)");
   ol->add_option("--risk-margin", o->risk_margin, "A risk is flagged only when True's logit exceeds False's by this (default 0)")
       ->check(CLI::Range(0.0, 100.0));
   ol->add_option("--action-margin", o->action_margin,

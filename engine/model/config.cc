@@ -270,13 +270,15 @@ Result<EngineSettings> EngineSettings::from_map(const std::map<std::string, std:
         else if (v == "risk") s.gate_on_risk = true;
         else return bad(k, v, "off or risk");
       } else if (k == "speed_merge") {
-        if (v == "refined") s.slower_speed_only = false;
-        else if (v == "slower") s.slower_speed_only = true;
-        else return bad(k, v, "refined or slower");
+        if (v == "refined") s.speed_merge = SpeedMerge::Refined;
+        else if (v == "slower") s.speed_merge = SpeedMerge::Slower;
+        else if (v == "input") s.speed_merge = SpeedMerge::Input;
+        else return bad(k, v, "refined, slower or input");
       } else if (k == "route_merge") {
-        if (v == "refined") s.route_when_flagged = false;
-        else if (v == "flagged") s.route_when_flagged = true;
-        else return bad(k, v, "refined or flagged");
+        if (v == "refined") s.route_merge = RouteMerge::Refined;
+        else if (v == "flagged") s.route_merge = RouteMerge::Flagged;
+        else if (v == "input") s.route_merge = RouteMerge::Input;
+        else return bad(k, v, "refined, flagged or input");
       } else if (k == "risk_margin") {
         s.risk_margin = std::stod(v, &used);
         if (used != v.size() || !(s.risk_margin >= 0) || !std::isfinite(s.risk_margin))
@@ -303,7 +305,7 @@ Result<EngineSettings> EngineSettings::from_map(const std::map<std::string, std:
 Status EngineSettings::check_for(const ModelConfig& c) const {
   if (expect_beams < 0 || expect_beams > kMaxExpectBeams)
     return Status::error(fmt::format("expect_beams={}: expected an integer in 0..{}", expect_beams, kMaxExpectBeams));
-  if (route_when_flagged && mode == CriticMode::Implicit)
+  if (route_merge == RouteMerge::Flagged && mode == CriticMode::Implicit)
     return Status::error("route_merge=flagged: an implicit critic writes no critique to flag a direction risk in");
   if (expect_beams == 0 || mode != CriticMode::Language) return Status::ok();
   if (c.refine_reads != "decisions")

@@ -95,6 +95,8 @@ struct FlopsEstimate {
 FlopsEstimate estimate_flops(const ModelConfig& c, int text_tokens);
 
 enum class CriticMode { None, Language, Implicit };
+enum class SpeedMerge { Refined, Slower, Input };
+enum class RouteMerge { Refined, Flagged, Input };
 
 // EngineSettings::expect_beams' upper bound: above the 192 decision prefixes the critique
 // template has (2^6 risks x 3 longitudinal actions), so the whole distribution can be taken.
@@ -120,19 +122,19 @@ struct EngineSettings {
   // Why: on the model's own plans the annotator's reduce / increase is the sign of Stage-1's
   // speed residual, which the critic mostly cannot see, and a wrong one moves a good plan far.
   double action_margin = 0.0;
-  // The critic may slow the plan down, never speed it up: after each refinement step the refined
-  // speed points are kept only when their desired speed (the controller's, plan_desired_speed) is
-  // at most the step's input's; otherwise the input's speed points are kept (the refined route is
-  // kept either way). Off by default (the paper drives the refined plan as it is). Why: in closed
-  // loop the critic's worst mistakes are un-braking Stage-1's brakes for a pedestrian or a car.
-  bool slower_speed_only = false;
-  // The critic moves the route only where it criticises it: after each refinement step the refined
-  // route points are kept only when the step's critique flags a direction risk
-  // (`critique_flags_direction`); otherwise the step's input route is kept (the refined speed
-  // points are kept either way). Off by default (the paper drives the refined plan as it is). Why:
-  // on plans it finds no lateral fault in, the refinement's route moves are noise (it moves even the
-  // expert's own route by 5 to 9 cm), so they only add error to the model's own plans.
-  bool route_when_flagged = false;
+  // Which speed points each refinement step hands on (agent.speed_merge). Refined (default, the
+  // paper): the refinement's. Slower: the refined ones only when their desired speed (the
+  // controller's, plan_desired_speed) is at most the step's input's, the input's otherwise; why: in
+  // closed loop the critic's worst mistakes are un-braking Stage-1's brakes for a pedestrian or a
+  // car. Input: always the input's (the critic refines the route only; an ablation).
+  SpeedMerge speed_merge = SpeedMerge::Refined;
+  // Which route points each refinement step hands on (agent.route_merge). Refined (default, the
+  // paper): the refinement's. Flagged: the refined ones only when the step's critique flags a
+  // direction risk (`critique_flags_direction`), the input's otherwise; why: on plans it finds no
+  // lateral fault in, the refinement's route moves are noise in open loop (it moves even the
+  // expert's own route by 5 to 9 cm). Input: always the input's (the critic refines the speed only;
+  // an ablation).
+  RouteMerge route_merge = RouteMerge::Refined;
   // Expected refinement over the critic's own uncertainty: with K > 0, the refinement is run on
   // each of the K most probable decision prefixes of the critique (beam search over the six risks
   // and reduce / increase / maintain, template tokens forced, probabilities renormalised over the
@@ -145,7 +147,7 @@ struct EngineSettings {
 
   // From agent/campaign settings: mode=stage1|critic|implicit, steps=K (0: Stage-1 only), noise=SIGMA,
   // noise_seed=N, decode=constrained|free, kv_cache=true|false, max_text=N, gate=off|risk,
-  // risk_margin=M, action_margin=M, speed_merge=refined|slower, route_merge=refined|flagged, expect_beams=K.
+  // risk_margin=M, action_margin=M, speed_merge=refined|slower|input, route_merge=refined|flagged|input, expect_beams=K.
   // Unknown keys are left alone (the agent has its own); bad values -> one-line error.
   static Result<EngineSettings> from_map(const std::map<std::string, std::string>& kv);
   // The combinations a model cannot run, as a one-line error: expect_beams with a refinement that

@@ -26,11 +26,12 @@
 //   gate        off | risk: A1 = A0 when the critique flags no risk (default off)
 //   risk_margin logit margin a risk's True needs over False (default 0)
 //   action_margin logit margin reduce / increase speed need over maintain (default 0)
-//   speed_merge refined | slower: with slower the critic may slow the plan, never speed it up
-//               (EngineSettings::slower_speed_only; default refined, the paper's)
-//   route_merge refined | flagged: with flagged the refined route is driven only when the critique
-//               flags a direction risk, Stage-1's route otherwise (EngineSettings::route_when_flagged;
-//               default refined, the paper's)
+//   speed_merge refined | slower | input: with slower the critic may slow the plan, never speed it
+//               up; with input it refines the route only (EngineSettings::speed_merge; default
+//               refined, the paper's)
+//   route_merge refined | flagged | input: with flagged the refined route is driven only when the
+//               critique flags a direction risk, the input's otherwise; with input the critic
+//               refines the speed only (EngineSettings::route_merge; default refined, the paper's)
 //   expect_beams K: A1 = the probability-weighted mean of the refinements of the K most probable
 //               decision prefixes (EngineSettings::expect_beams; default 0: the greedy critique's;
 //               needs a model with refine_reads = decisions)

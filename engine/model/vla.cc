@@ -683,8 +683,10 @@ PlanBatch Engine::Impl::critic_step(const Tensor& ctx, const PlanBatch& a0, cons
   Tensor queries = m.critic_->refine_queries.unsqueeze(0);
   std::string text;  // the generated critique (empty in implicit mode)
   auto finish = [&](PlanBatch a1) {
-    if (s.slower_speed_only) a1 = keep_slower_speed(a0, std::move(a1));
-    if (s.route_when_flagged && !critique_flags_direction(text)) a1.route = a0.route.clone();
+    if (s.speed_merge == SpeedMerge::Slower) a1 = keep_slower_speed(a0, std::move(a1));
+    if (s.speed_merge == SpeedMerge::Input) a1.speed = a0.speed.clone();
+    if (s.route_merge == RouteMerge::Input || (s.route_merge == RouteMerge::Flagged && !critique_flags_direction(text)))
+      a1.route = a0.route.clone();
     return a1;
   };
   if (s.mode == CriticMode::Implicit) {

@@ -197,9 +197,9 @@ Result<Tensor> image_tensor(const Image& img, const ModelConfig& c, bool generic
 Result<FrameBatch> make_frame_batch(const std::vector<const SensorFrame*>& frames, const ModelConfig& c);
 PlanBatch make_plan_batch(const std::vector<Plan>& plans);
 Plan plan_from(const PlanBatch& b, int64_t index);
-// EngineSettings::route_when_flagged's test: the critique's direction risk is True.
+// RouteMerge::Flagged's test: the critique's direction risk is True.
 bool critique_flags_direction(const std::string& critique);
-// EngineSettings::slower_speed_only: `refined` with, per batch row, the speed points of `input`
+// SpeedMerge::Slower: `refined` with, per batch row, the speed points of `input`
 // where the refined ones' desired speed (plan_desired_speed's points and gap) is above input's.
 PlanBatch keep_slower_speed(const PlanBatch& input, PlanBatch refined);
 // Encodes critiques (BOS .. EOS, padded to the longest); a text over max_text_tokens is an error.

@@ -283,26 +283,31 @@ TEST(EngineSettings, FromMap) {
   auto bad_gate = EngineSettings::from_map({{"gate", "sometimes"}});
   ASSERT_FALSE(bad_gate);
   EXPECT_NE(bad_gate.message().find("gate=sometimes"), std::string::npos);
-  EXPECT_FALSE(EngineSettings{}.slower_speed_only);
-  EXPECT_TRUE(EngineSettings::from_map({{"speed_merge", "slower"}})->slower_speed_only);
-  EXPECT_FALSE(EngineSettings::from_map({{"speed_merge", "refined"}})->slower_speed_only);
+  EXPECT_EQ(EngineSettings{}.speed_merge, SpeedMerge::Refined);
+  EXPECT_EQ(EngineSettings::from_map({{"speed_merge", "slower"}})->speed_merge, SpeedMerge::Slower);
+  EXPECT_EQ(EngineSettings::from_map({{"speed_merge", "input"}})->speed_merge, SpeedMerge::Input);
+  EXPECT_EQ(EngineSettings::from_map({{"speed_merge", "refined"}})->speed_merge, SpeedMerge::Refined);
   auto bad_merge = EngineSettings::from_map({{"speed_merge", "faster"}});
   ASSERT_FALSE(bad_merge);
-  EXPECT_NE(bad_merge.message().find("speed_merge=faster"), std::string::npos);
-  EXPECT_FALSE(EngineSettings{}.route_when_flagged);
-  EXPECT_TRUE(EngineSettings::from_map({{"route_merge", "flagged"}})->route_when_flagged);
-  EXPECT_FALSE(EngineSettings::from_map({{"route_merge", "refined"}})->route_when_flagged);
+  EXPECT_NE(bad_merge.message().find("speed_merge=faster: expected refined, slower or input"), std::string::npos);
+  EXPECT_EQ(EngineSettings{}.route_merge, RouteMerge::Refined);
+  EXPECT_EQ(EngineSettings::from_map({{"route_merge", "flagged"}})->route_merge, RouteMerge::Flagged);
+  EXPECT_EQ(EngineSettings::from_map({{"route_merge", "input"}})->route_merge, RouteMerge::Input);
+  EXPECT_EQ(EngineSettings::from_map({{"route_merge", "refined"}})->route_merge, RouteMerge::Refined);
   auto bad_route = EngineSettings::from_map({{"route_merge", "sideways"}});
   ASSERT_FALSE(bad_route);
-  EXPECT_NE(bad_route.message().find("route_merge=sideways: expected refined or flagged"), std::string::npos);
+  EXPECT_NE(bad_route.message().find("route_merge=sideways: expected refined, flagged or input"), std::string::npos);
   // An implicit critic writes no critique to read the direction risk from.
   EngineSettings implicit_flagged;
   implicit_flagged.mode = CriticMode::Implicit;
-  implicit_flagged.route_when_flagged = true;
+  implicit_flagged.route_merge = RouteMerge::Flagged;
   Status refused = implicit_flagged.check_for(ModelConfig{});
   ASSERT_FALSE(refused);
   EXPECT_NE(refused.message().find("route_merge=flagged"), std::string::npos);
   implicit_flagged.mode = CriticMode::Language;
+  EXPECT_TRUE(implicit_flagged.check_for(ModelConfig{}));
+  implicit_flagged.mode = CriticMode::Implicit;  // keeping the input's route needs no critique
+  implicit_flagged.route_merge = RouteMerge::Input;
   EXPECT_TRUE(implicit_flagged.check_for(ModelConfig{}));
 }
 

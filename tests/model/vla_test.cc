@@ -277,7 +277,7 @@ TEST(Model, SlowerSpeedOnlyNeverDrivesFasterThanStageOne) {
   randomize_lora(*e);
   randomize_delta_adaptors(*e);
   EngineSettings plain, slower;
-  slower.slower_speed_only = true;
+  slower.speed_merge = SpeedMerge::Slower;
   int faster = 0, not_faster = 0;
   for (int step = 0; step < 8; ++step) {
     if (step == 4) {  // the opposite speed deltas: refinement that slows the plan down
@@ -321,7 +321,7 @@ TEST(Model, RouteWhenFlaggedKeepsStageOnesRouteUnlessTheCritiqueFlagsDirection) 
     SCOPED_TRACE(margin);
     EngineSettings plain, flagged;
     plain.risk_margin = flagged.risk_margin = margin;
-    flagged.route_when_flagged = true;
+    flagged.route_merge = RouteMerge::Flagged;
     for (uint64_t step : {1, 2}) {
       SensorFrame f = make_frame(step);
       auto a = e->infer(f, plain), b = e->infer(f, flagged);
@@ -332,6 +332,29 @@ TEST(Model, RouteWhenFlaggedKeepsStageOnesRouteUnlessTheCritiqueFlagsDirection) 
       EXPECT_TRUE(b->refined[0].route == (margin == 0.0 ? a->refined[0].route : a->rough.route));
       EXPECT_TRUE(b->refined[0].speed == a->refined[0].speed);
     }
+  }
+}
+
+// speed_merge=input / route_merge=input, the ablations: the step hands on the input's speed points
+// (or route points) and the refinement's others, whatever the critique says.
+TEST(Model, InputMergesKeepOneHalfOfTheInputAndTheRefinementsOther) {
+  auto e = Engine::create(small_config(), 5);
+  ASSERT_TRUE(e);
+  randomize_lora(*e);
+  randomize_delta_adaptors(*e);
+  EngineSettings plain, route_only, speed_only;
+  route_only.speed_merge = SpeedMerge::Input;
+  speed_only.route_merge = RouteMerge::Input;
+  for (uint64_t step : {1, 2, 3}) {
+    SensorFrame f = make_frame(step);
+    auto a = e->infer(f, plain), r = e->infer(f, route_only), v = e->infer(f, speed_only);
+    ASSERT_TRUE(a && r && v);
+    EXPECT_FALSE(a->refined[0].route == a->rough.route);  // the refinement moves both halves
+    EXPECT_FALSE(a->refined[0].speed == a->rough.speed);
+    EXPECT_TRUE(r->refined[0].route == a->refined[0].route);
+    EXPECT_TRUE(r->refined[0].speed == a->rough.speed);
+    EXPECT_TRUE(v->refined[0].route == a->rough.route);
+    EXPECT_TRUE(v->refined[0].speed == a->refined[0].speed);
   }
 }
 

@@ -316,16 +316,16 @@ TEST(TrainCli, Stage1TrainsResumesAndEvalPrintsAllSections) {
   }
   CliRun erb = run_cli("eval open-loop --data synthetic:36 --model " + dir + "/s2/last.ckpt --route-merge sideways");
   EXPECT_EQ(erb.code, 2);
-  EXPECT_EQ(erb.err, "criticvla: --decode/--gate/--speed-merge/--route-merge: setting route_merge=sideways: expected refined or flagged\n");
+  EXPECT_EQ(erb.err, "criticvla: --decode/--gate/--speed-merge/--route-merge: setting route_merge=sideways: expected refined, flagged or input\n");
   CliRun drm = run_cli(drive + "--set agent.model=" + dir + "/s2/last.ckpt --set agent.route_merge=sideways");
   EXPECT_EQ(drm.code, 2);
-  EXPECT_NE(drm.err.find("route_merge=sideways: expected refined or flagged"), std::string::npos) << drm.err;
+  EXPECT_NE(drm.err.find("route_merge=sideways: expected refined, flagged or input"), std::string::npos) << drm.err;
   CliRun esb = run_cli("eval open-loop --data synthetic:36 --model " + dir + "/s2/last.ckpt --speed-merge fastest");
   EXPECT_EQ(esb.code, 2);
-  EXPECT_EQ(esb.err, "criticvla: --decode/--gate/--speed-merge/--route-merge: setting speed_merge=fastest: expected refined or slower\n");
+  EXPECT_EQ(esb.err, "criticvla: --decode/--gate/--speed-merge/--route-merge: setting speed_merge=fastest: expected refined, slower or input\n");
   CliRun dsm = run_cli(drive + "--set agent.model=" + dir + "/s2/last.ckpt --set agent.speed_merge=fastest");
   EXPECT_EQ(dsm.code, 2);
-  EXPECT_NE(dsm.err.find("speed_merge=fastest: expected refined or slower"), std::string::npos) << dsm.err;
+  EXPECT_NE(dsm.err.find("speed_merge=fastest: expected refined, slower or input"), std::string::npos) << dsm.err;
   EXPECT_EQ(run_cli(drive + "--set agent.model=" + dir + "/s2/last.ckpt --set agent.speed_merge=slower").code, 0);
   CliRun ej = run_cli("eval open-loop --data synthetic:36 --model " + dir + "/last.ckpt --json");
   ASSERT_EQ(ej.code, 0) << ej.err;
