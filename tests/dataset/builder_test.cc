@@ -200,7 +200,9 @@ TEST(Builder, OpenDatasetReadsSamplesWithImagesAndSplits) {
             EXPECT_EQ(s.past_speed[k], static_cast<double>(static_cast<float>(f.speed)));
           }
         EXPECT_EQ(s.past_speed_known[k], found) << s.step << " " << k;
-        if (!found) EXPECT_EQ(s.past_speed[k], 0.0);
+        if (!found) {
+          EXPECT_EQ(s.past_speed[k], 0.0);
+        }
       }
     }
   }

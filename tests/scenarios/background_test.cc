@@ -26,7 +26,6 @@ struct Seen {
   std::string id;
   Vec2 first = Vec2::Zero();
   double first_ego_distance = 0;
-  std::string first_lane;
 };
 
 // Drives cruise (at `speed`) with only the background manager for `ticks`; `each` sees every tick.

@@ -28,7 +28,9 @@ TEST(PrivilegedFutures, SumoVehiclesAreForecastAlongTheirRouteThroughTheJunction
   ASSERT_TRUE(w.load(def->setup, 0, cvla::testing::scenario_net_cache()).is_ok());
   RouteCriteria crit(w.route(), w.lanes());
   auto hooks = def->make_hooks ? def->make_hooks() : nullptr;
-  if (hooks) ASSERT_TRUE(hooks->on_start(w, crit).is_ok());
+  if (hooks) {
+    ASSERT_TRUE(hooks->on_start(w, crit).is_ok());
+  }
   CruiseAgent agent;  // drives up to the trigger, which starts the stream
   AgentContext ctx;
   ctx.route = &w.route();
@@ -41,7 +43,9 @@ TEST(PrivilegedFutures, SumoVehiclesAreForecastAlongTheirRouteThroughTheJunction
     auto out = agent.step(f, nullptr);
     ASSERT_TRUE(out.is_ok());
     control = out->control;
-    if (hooks) ASSERT_TRUE(hooks->on_tick(w, crit).is_ok());
+    if (hooks) {
+      ASSERT_TRUE(hooks->on_tick(w, crit).is_ok());
+    }
     crit.tick(w.criteria_tick());
     const PrivilegedSnapshot snap = w.snapshot(true);
     for (const auto& a : snap.actors) {

@@ -165,7 +165,9 @@ TEST(SmokeSuite, MinSpeedRecordsEveryCheckpointAndFeedsEfficiency) {
   RouteRecord t = run(index_of("min_speed_twin"));
   EXPECT_GE(count(t, InfractionKind::MinSpeed), 18);
   for (const auto& e : t.events)
-    if (e.kind == InfractionKind::MinSpeed) EXPECT_EQ(e.value, 100.0);  // no background: exactly 100
+    if (e.kind == InfractionKind::MinSpeed) {
+      EXPECT_EQ(e.value, 100.0);  // no background: exactly 100
+    }
   EXPECT_DOUBLE_EQ(t.efficiency, 100.0);
 }
 
