@@ -117,6 +117,11 @@ struct Image {
 // SensorFrame::past_speed's spacing: 5 ticks at 20 Hz = 0.25 s, the spacing of the dataset's kept
 // frames (sim.collect.every's default).
 constexpr int kPastSpeedTicks = 5;
+// Standing still: speed below kStillSpeed. The collection thins the frames of an ego that has
+// stood for more than kStillGrace s (sim.collect.still_every), so the dataset knows no past speed
+// there; the model agent presents such frames the same way (agent.standing_history).
+constexpr double kStillSpeed = 0.1;  // m/s
+constexpr double kStillGrace = 2.0;  // s
 
 struct SensorFrame {
   double time = 0.0;

@@ -70,8 +70,7 @@ constexpr double kPerturbSteerMin = 0.15, kPerturbSteerMax = 0.4;      // added 
 constexpr double kPerturbBrakeMin = 0.3, kPerturbBrakeMax = 0.8;
 constexpr double kPerturbThrottleMin = 0.3, kPerturbThrottleMax = 0.7;
 constexpr double kPerturbNotBefore = 1.0;  // s: none in the route's first second
-constexpr double kStillSpeed = 0.1;        // m/s: standing still
-constexpr double kStillGrace = 2.0;        // s standing before frames are thinned
+// Standing still and the grace before thinning: kStillSpeed, kStillGrace (core/scene.h).
 
 // Resizes a BGR camera image to height x width (the worker passes OpenCV INTER_AREA).
 using ImageResizer = std::function<void(const Image& in, int height, int width, Image* out)>;

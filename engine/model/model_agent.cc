@@ -10,7 +10,6 @@
 #include <array>
 #include <cmath>
 #include <cstdlib>
-#include <deque>
 #include <filesystem>
 #include <map>
 #include <optional>
@@ -20,6 +19,7 @@
 #include "engine/agents.h"
 #include "engine/controller.h"
 #include "engine/model/engine.h"
+#include "engine/past_speeds.h"
 
 namespace cvla::model {
 
@@ -53,13 +53,13 @@ class ModelAgent : public Agent {
     static const char* known[] = {"model",       "mode",          "steps",       "noise",      "noise_seed",
                                   "decode",      "kv_cache",      "max_text",    "gate",       "risk_margin",
                                   "action_margin", "speed_merge", "route_merge", "plan_every", "creep",      "speed",
-                                  "checkpoint",  "checkpoint_epoch", "expect_beams"};
+                                  "checkpoint",  "checkpoint_epoch", "expect_beams", "standing_history"};
     std::map<std::string, std::string> engine_keys;
     for (const auto& [k, v] : ctx.settings) {
       if (std::find_if(std::begin(known), std::end(known), [&](const char* n) { return k == n; }) == std::end(known))
         return Status::error(fmt::format("{}: unknown setting agent.{} (known: {})", me, k, fmt::join(known, ", ")));
       if (k != "model" && k != "checkpoint" && k != "checkpoint_epoch" && k != "plan_every" && k != "creep" &&
-          k != "speed")
+          k != "speed" && k != "standing_history")
         engine_keys[k] = v;
     }
     if (!engine_keys.count("mode")) engine_keys["mode"] = critic_agent_ ? "critic" : "stage1";
@@ -86,6 +86,15 @@ class ModelAgent : public Agent {
         return Status::error(fmt::format("{}: agent.speed: '{}' is not a speed >= 0 (m/s)", me, it->second));
       speed_cap_ = v;
     }
+    bool standing_known = false;
+    if (auto it = ctx.settings.find("standing_history"); it != ctx.settings.end()) {
+      if (it->second != "dataset" && it->second != "known")
+        return Status::error(fmt::format("{}: agent.standing_history: expected dataset or known, got '{}'", me, it->second));
+      standing_known = it->second == "known";
+    }
+    // Why the default hides them: a critic trained on the dataset's presentation met "known, no
+    // motion" only in closed loop (PastSpeeds).
+    past_ = PastSpeeds(standing_known);
     ControllerConfig cc;
     if (auto it = ctx.settings.find("creep"); it != ctx.settings.end()) {
       if (it->second != "on" && it->second != "off")
@@ -143,17 +152,16 @@ class ModelAgent : public Agent {
     model_path_ = path;
     last_.reset();
     steps_ = 0;
-    speeds_.clear();
     return Status::ok();
   }
 
   Result<AgentOutput> step(const SensorFrame& frame, const PrivilegedSnapshot*) override {
     const Pose2 now{frame.gnss, frame.compass};
-    remember_speed(frame);
+    past_.remember(frame);
     if (!last_ || steps_ % plan_every_ == 0) {
       if (frame.front.empty())
         return Status::error(name() + ": no front camera image in the sensor frame (is sim.camera off?)");
-      auto r = engine_->config().speed_history > 0 ? engine_->infer(with_past_speeds(frame), settings_)
+      auto r = engine_->config().speed_history > 0 ? engine_->infer(past_.fill(frame), settings_)
                                                    : engine_->infer(frame, settings_);
       if (!r) return Status::error(name() + ": " + r.message());
       count(*r);
@@ -190,21 +198,7 @@ class ModelAgent : public Agent {
   }
 
  private:
-  // The ego's speed at the last ticks (step, speed), for SensorFrame::past_speed.
-  void remember_speed(const SensorFrame& f) {
-    speeds_.emplace_back(f.step, f.speed);
-    while (speeds_.size() > 2 * kPastSpeedTicks + 1) speeds_.pop_front();
-  }
-  SensorFrame with_past_speeds(const SensorFrame& f) const {
-    SensorFrame out = f;
-    for (size_t k = 0; k < 2; ++k) {
-      const int want = f.step - kPastSpeedTicks * static_cast<int>(k + 1);
-      for (const auto& [step, v] : speeds_)
-        if (step == want) out.past_speed[k] = v, out.past_speed_known[k] = true;
-    }
-    return out;
-  }
-  std::deque<std::pair<int, double>> speeds_;
+  PastSpeeds past_;  // the ego's recent speeds, for a speed_history critic
   static constexpr std::array<const char*, 6> kRiskNames = {"collision",  "speed",     "direction",
                                                              "pedestrian", "stop_sign", "traffic_light"};
   // Counts one engine call: its critiques and the risks they flag ("<risk>=True" in the text).

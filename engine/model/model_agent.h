@@ -35,6 +35,9 @@
 //   expect_beams K: A1 = the probability-weighted mean of the refinements of the K most probable
 //               decision prefixes (EngineSettings::expect_beams; default 0: the greedy critique's;
 //               needs a model with refine_reads = decisions)
+//   standing_history dataset | known: for a critic that reads the ego's past speeds
+//               (speed_history), whether a past tick after more than kStillGrace s of standing is
+//               unknown, as the dataset has it (default), or known
 //   plan_every  run the engine every N agent steps, 1..20 (default 2)
 //   creep       on | off: the controller's deadlock creep (default on)
 //   speed       cap on the driven speed, m/s (default none): speed points scaled towards the ego

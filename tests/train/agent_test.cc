@@ -181,6 +181,14 @@ TEST(TrainCli, Stage1TrainsResumesAndEvalPrintsAllSections) {
   CliRun dh = run_cli("route run --suite smoke --route 0 --agent criticvla --seed 1 --set agent.model=" + dir +
                       "/s2h/last.ckpt --set agent.plan_every=4 --set sim.max_ticks=40 --json");
   EXPECT_EQ(dh.code, 0) << dh.err;
+  CliRun dhk = run_cli("route run --suite smoke --route 0 --agent criticvla --seed 1 --set agent.model=" + dir +
+                       "/s2h/last.ckpt --set agent.plan_every=4 --set sim.max_ticks=40 --set agent.standing_history=known");
+  EXPECT_EQ(dhk.code, 0) << dhk.err;
+  CliRun dhb = run_cli("route run --suite smoke --route 0 --agent criticvla --seed 1 --set agent.model=" + dir +
+                       "/s2h/last.ckpt --set sim.max_ticks=40 --set agent.standing_history=sometimes");
+  EXPECT_EQ(dhb.code, 2);
+  EXPECT_NE(dhb.err.find("agent.standing_history: expected dataset or known, got 'sometimes'"), std::string::npos)
+      << dhb.err;
   CliRun eh = run_cli("eval open-loop --data synthetic:36 --model " + dir + "/s2h/last.ckpt --json");
   EXPECT_EQ(eh.code, 0) << eh.err;
   CliRun bad_hist = run_cli("train stage2 --data synthetic:36 --init " + dir + "/last.ckpt --out " + dir +
