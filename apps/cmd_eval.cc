@@ -51,8 +51,8 @@ void add_eval_commands(CLI::App& app) {
   auto* ev = app.add_subcommand("eval", "Evaluate checkpoints");
   ev->require_subcommand(1);
   struct Opts {
-    std::string data, model, split = "val", decode = "constrained", gate = "off", speed_merge = "refined", route_merge = "refined", route_keys,
-        dump;
+    std::string data, model, split = "val", decode = "constrained", gate = "off", speed_merge = "refined",
+        route_merge = "refined", route_keys, dump;
     int64_t max_samples = 0;
     int expect_beams = 0;
     double risk_margin = 0.0, action_margin = 0.0;

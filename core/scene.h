@@ -123,6 +123,22 @@ constexpr int kPastSpeedTicks = 5;
 constexpr double kStillSpeed = 0.1;  // m/s
 constexpr double kStillGrace = 2.0;  // s
 
+// How long the ego has stood still, from its frames in time order: the one rule behind the
+// collection's thinning and the model agent's presentation of it.
+class StillClock {
+ public:
+  void update(double time, double speed) {
+    if (speed >= kStillSpeed) since_ = -1.0;
+    else if (since_ < 0) since_ = time;
+  }
+  // Standing for more than kStillGrace s at `time` (the last update's).
+  bool long_stand(double time) const { return since_ >= 0 && time - since_ > kStillGrace; }
+  void reset() { since_ = -1.0; }
+
+ private:
+  double since_ = -1.0;  // when the ego stopped, -1 while moving
+};
+
 struct SensorFrame {
   double time = 0.0;
   int step = 0;

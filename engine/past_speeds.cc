@@ -3,12 +3,8 @@
 namespace cvla {
 
 void PastSpeeds::remember(const SensorFrame& f) {
-  if (f.speed < kStillSpeed) {
-    if (still_since_ < 0) still_since_ = f.time;
-  } else {
-    still_since_ = -1.0;
-  }
-  ticks_.push_back({f.step, f.speed, still_since_ >= 0 && f.time - still_since_ > kStillGrace});
+  still_.update(f.time, f.speed);
+  ticks_.push_back({f.step, f.speed, still_.long_stand(f.time)});
   while (ticks_.size() > 2 * kPastSpeedTicks + 1) ticks_.pop_front();
 }
 
@@ -25,7 +21,7 @@ SensorFrame PastSpeeds::fill(const SensorFrame& f) const {
 
 void PastSpeeds::clear() {
   ticks_.clear();
-  still_since_ = -1.0;
+  still_.reset();
 }
 
 }  // namespace cvla

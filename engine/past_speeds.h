@@ -31,7 +31,7 @@ class PastSpeeds {
   };
   bool standing_known_;
   std::deque<Tick> ticks_;
-  double still_since_ = -1.0;  // when the ego stopped, -1 while moving
+  StillClock still_;
 };
 
 }  // namespace cvla

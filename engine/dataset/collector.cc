@@ -142,11 +142,7 @@ Result<AgentOutput> CollectingAgent::step(const SensorFrame& frame, const Privil
   const double dt = last_time_ < 0 ? kTick * tick_interval() : frame.time - last_time_;
   last_time_ = frame.time;
   track_stop_signs(*priv, dt);
-  if (frame.speed < kStillSpeed) {
-    if (still_since_ < 0) still_since_ = frame.time;
-  } else {
-    still_since_ = -1.0;
-  }
+  still_.update(frame.time, frame.speed);
   if (!have_map_ && priv->lanes) {
     shard_.lanes = priv->lanes->lanes();
     have_map_ = true;
@@ -186,7 +182,7 @@ Result<AgentOutput> CollectingAgent::step(const SensorFrame& frame, const Privil
     return out;  // a perturbed frame is not an expert frame
   }
   if ((tick - 1) % opt_.every != 0 || !label) return out;
-  if (opt_.still_every > 0 && still_since_ >= 0 && frame.time - still_since_ > kStillGrace &&
+  if (opt_.still_every > 0 && still_.long_stand(frame.time) &&
       (tick - 1) % opt_.still_every != 0)
     return out;  // standing for a while: thinned
   if (frame.front.empty()) return Status::error("collect: no front camera image (sim.camera must be on)");

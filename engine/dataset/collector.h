@@ -109,7 +109,7 @@ class CollectingAgent : public Agent {
   double last_time_ = -1.0;
   // The perturbation in progress (until_ < 0: none) and when the last one ended.
   double until_ = -1.0, last_end_ = -1.0;
-  double still_since_ = -1.0;  // when the ego stopped, -1 while moving
+  StillClock still_;  // how long the ego has stood
   int kind_ = 0;
   double amount_ = 0.0;
   // Stop signs served as the expert serves them (stood still near the trigger, or passed).
