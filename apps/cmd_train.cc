@@ -148,6 +148,9 @@ void run_train(TrainCli& o) {
       return fail(kExitBadInput, "--refine-reads needs stage2 with the language critic");
     if (o.opt.speed_history != -1 && o.opt.speed_history != 0 && o.opt.speed_history != 2)
       return fail(kExitBadInput, fmt::format("--speed-history: expected 0 or 2, got {}", o.opt.speed_history));
+    if (o.opt.route_context < -1 || o.opt.route_context > model::kMaxRouteContext)
+      return fail(kExitBadInput,
+                  fmt::format("--route-context: expected 0..{}, got {}", model::kMaxRouteContext, o.opt.route_context));
     std::error_code ec;
     if (!fs::is_regular_file(o.opt.init, ec)) return fail(kExitBadInput, "--init " + o.opt.init + ": no such file");
   }
@@ -221,6 +224,10 @@ void add_train_commands(CLI::App& app) {
   s2->add_option("--speed-history", o2->opt.speed_history,
                  "2: the critic also reads the ego's speed 0.25 s and 0.5 s ago (0: one frame, as Stage-1; "
                  "default: the --init checkpoint's)");
+  s2->add_option("--route-context", o2->opt.route_context,
+                 "K > 0: the route refinement also reads A0's route, the ego's speed and the first K target points "
+                 "(5, 15, 30, 50 m ahead) through the route context adaptor (0: none, the paper; default: the --init "
+                 "checkpoint's)");
   s2->add_option("--train-only", o2->opt.train_only,
                  "Train only the critic parameters whose names start with one of these comma-separated prefixes, "
                  "e.g. motion_adaptor (default: the whole critic)")

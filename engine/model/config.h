@@ -17,6 +17,10 @@ namespace cvla::model {
 
 // Everything that fixes the shapes of the weights. Stored in every checkpoint; a checkpoint loads
 // only into the same ModelConfig (compared field by field, the first difference is the message).
+// The target points a sensor frame carries (SensorFrame::target_points: 5, 15, 30, 50 m ahead):
+// the most a route context adaptor reads (ModelConfig::route_context).
+constexpr int kMaxRouteContext = 4;
+
 struct ModelConfig {
   // Vision encoder: the front image is area-resized to image_height x image_width, then a stack of
   // stride-s convolutions (ReLU between) whose last layer outputs d_model channels; every cell of
@@ -62,6 +66,18 @@ struct ModelConfig {
   // acceleration does (correlation 0.39 on training MGS samples). Stage-1 does not read it. Adds
   // weights (a Stage-2 option: `train stage2 --speed-history`); absent in a checkpoint's config = 0.
   int speed_history = 0;
+  // The refinement's view of the road ahead. 0 (the paper): the route refinement queries read
+  // only the backbone. K > 0: a route context adaptor (3-layer ReLU MLP: A0's 20 route points,
+  // the ego's speed and the first K of the frame's target points (5, 15, 30, 50 m ahead) ->
+  // 2 state_hidden -> 2 state_hidden -> d) whose output is added to every route refinement
+  // query's output before the route DeltaAdaptor; its last layer starts at zero, so a grown model
+  // first refines exactly as without it. The critique and the refined speed do not depend on it.
+  // Why: on the model's own plans, an MLP of those inputs alone predicts Stage-1's route residual
+  // (held-out MGS route L2 0.279 -> 0.251 m with K = 4, 0.265 with K = 2) where the critic's
+  // refinement does not (0.285); Stage-1 reads two target points through one state token each,
+  // and none beyond 15 m. Adds weights (a Stage-2 option: `train stage2 --route-context`); absent
+  // in a checkpoint's config = 0.
+  int route_context = 0;
   // Input scales (inputs are multiplied by these).
   double target_scale = 0.05, speed_scale = 0.1, plan_scale = 0.1;
   // The tokenizer's vocabulary (size and version) the language head was built for.

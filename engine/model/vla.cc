@@ -147,11 +147,17 @@ CriticImpl::CriticImpl(const ModelConfig& c)
   if (c.speed_history > 0)
     motion_adaptor = register_module(
         "motion_adaptor", Mlp(std::vector<int64_t>{4, c.state_hidden, c.state_hidden, d}, Act::ReLU));
+  if (c.route_context > 0) {
+    const int64_t in = 2 * kRoutePoints + 2 * c.route_context + 1, h = 2 * c.state_hidden;
+    route_context = register_module("route_context", Mlp(std::vector<int64_t>{in, h, h, d}, Act::ReLU));
+  }
   // A1 = A0 at initialisation: the last DeltaAdaptor layers start at zero.
   torch::NoGradGuard ng;
-  if (motion_adaptor) {  // and the critic first reads its context exactly as without the motion
-    motion_adaptor->layers.back()->weight.zero_();
-    motion_adaptor->layers.back()->bias.zero_();
+  // And an added adaptor starts silent: the critic first reads and refines exactly as without it.
+  for (Mlp* m : {&motion_adaptor, &route_context}) {
+    if (!*m) continue;
+    (*m)->layers.back()->weight.zero_();
+    (*m)->layers.back()->bias.zero_();
   }
   for (auto* m : {&route_delta, &speed_delta}) {
     (*m)->layers.back()->weight.zero_();
@@ -357,8 +363,18 @@ Tensor CriticVLAImpl::text_embed(const Tensor& ids, int64_t offset) {
   return at::embedding(critic_->tok_emb, ids) + critic_->text_pos.narrow(0, offset, ids.size(1));
 }
 
-PlanBatch CriticVLAImpl::refine_from(const Tensor& hq, const PlanBatch& a0) {
-  PlanBatch delta{critic_->route_delta->forward(hq.narrow(1, 0, kRoutePoints)),
+PlanBatch CriticVLAImpl::refine_from(const Tensor& hq, const PlanBatch& a0, const Tensor& route_frame) {
+  Tensor hr = hq.narrow(1, 0, kRoutePoints);
+  if (cfg_.route_context > 0) {
+    TORCH_CHECK(route_frame.defined(), "refine_from(): a route_context refinement needs the frame's route features");
+    const int64_t B = a0.route.size(0);
+    TORCH_CHECK(route_frame.size(-1) == 2 * cfg_.route_context + 1, "refine_from(): route features have ",
+                route_frame.size(-1), " values, expected ", 2 * cfg_.route_context + 1);
+    Tensor rf = route_frame.size(0) == B ? route_frame : route_frame.expand({B, -1});
+    Tensor in = torch::cat({(a0.route * cfg_.plan_scale).reshape({B, 2 * kRoutePoints}), rf}, 1);
+    hr = hr + critic_->route_context->forward(in).unsqueeze(1);
+  }
+  PlanBatch delta{critic_->route_delta->forward(hr),
                   critic_->speed_delta->forward(hq.narrow(1, kRoutePoints, kSpeedPoints))};
   return {a0.route + delta.route, a0.speed + delta.speed};
 }
@@ -370,7 +386,7 @@ Tensor CriticVLAImpl::critic_prefix(const Tensor& ctx, const PlanBatch& a0, Crit
 }
 
 CriticForward CriticVLAImpl::critic(const Tensor& ctx, const PlanBatch& a0, const TextBatch* text,
-                                    CriticMode mode) {
+                                    CriticMode mode, const Tensor& route_frame) {
   TORCH_CHECK(mode != CriticMode::None, "critic(): mode must be Language or Implicit");
   const int64_t B = ctx.size(0), d = cfg_.d_model, na = kRoutePoints + kSpeedPoints;
   Tensor prefix = critic_prefix(ctx, a0, mode);
@@ -415,7 +431,7 @@ CriticForward CriticVLAImpl::critic(const Tensor& ctx, const PlanBatch& a0, cons
     Tensor h = backbone(w, x, nullptr, causal_mask(T));
     hq = final_norm(h.narrow(1, T - na, na));
   }
-  out.refined = refine_from(hq, a0);
+  out.refined = refine_from(hq, a0, route_frame);
   out.delta = {out.refined.route - a0.route, out.refined.speed - a0.speed};
   return out;
 }
@@ -495,27 +511,46 @@ Result<Tensor> image_tensor(const Image& img, const ModelConfig& c, bool generic
 Result<FrameBatch> make_frame_batch(const std::vector<const SensorFrame*>& frames, const ModelConfig& c) {
   const int64_t B = static_cast<int64_t>(frames.size());
   std::vector<Tensor> imgs;
-  std::vector<float> tp(static_cast<size_t>(B * c.n_targets * 2), 0.f), sp(static_cast<size_t>(B), 0.f), mo;
+  std::vector<float> tp(static_cast<size_t>(B * c.n_targets * 2), 0.f), sp(static_cast<size_t>(B), 0.f), mo, rf;
   for (int64_t b = 0; b < B; ++b) {
     const SensorFrame& f = *frames[static_cast<size_t>(b)];
     for (float x : motion_features(f.speed, f.past_speed, f.past_speed_known)) mo.push_back(x);
     auto t = image_tensor(f.front, c);
     if (!t) return t.status();
     imgs.push_back(*t);
-    for (int i = 0; i < c.n_targets; ++i) {
-      if (f.target_points.empty()) break;
-      const Vec2& p = f.target_points[std::min<size_t>(static_cast<size_t>(i), f.target_points.size() - 1)];
-      tp[static_cast<size_t>((b * c.n_targets + i) * 2)] = static_cast<float>(p.x());
-      tp[static_cast<size_t>((b * c.n_targets + i) * 2 + 1)] = static_cast<float>(p.y());
-    }
+    put_targets(f.target_points, c.n_targets, &tp[static_cast<size_t>(b * c.n_targets * 2)]);
     sp[static_cast<size_t>(b)] = static_cast<float>(f.speed);
+    if (c.route_context > 0)
+      for (float x : route_frame_features(f.target_points, f.speed, c)) rf.push_back(x);
   }
   FrameBatch out;
   out.image = B == 1 ? imgs[0] : torch::cat(imgs, 0);
   out.targets = torch::from_blob(tp.data(), {B, c.n_targets, 2}, torch::kFloat).clone();
   out.speed = torch::from_blob(sp.data(), {B}, torch::kFloat).clone();
   out.motion = torch::from_blob(mo.data(), {B, 4}, torch::kFloat).clone();
+  if (c.route_context > 0)
+    out.route_frame = torch::from_blob(rf.data(), {B, 2 * c.route_context + 1}, torch::kFloat).clone();
   return out;
+}
+
+void put_targets(const std::vector<Vec2>& pts, int n, float* out) {
+  for (int i = 0; i < n; ++i) {
+    if (pts.empty()) {
+      out[2 * i] = out[2 * i + 1] = 0.f;
+      continue;
+    }
+    const Vec2& p = pts[std::min<size_t>(static_cast<size_t>(i), pts.size() - 1)];
+    out[2 * i] = static_cast<float>(p.x());
+    out[2 * i + 1] = static_cast<float>(p.y());
+  }
+}
+
+std::vector<float> route_frame_features(const std::vector<Vec2>& targets, double speed, const ModelConfig& c) {
+  std::vector<float> f(static_cast<size_t>(2 * c.route_context + 1));
+  put_targets(targets, c.route_context, f.data());
+  for (int i = 0; i < 2 * c.route_context; ++i) f[static_cast<size_t>(i)] *= static_cast<float>(c.target_scale);
+  f.back() = static_cast<float>(speed * c.speed_scale);
+  return f;
 }
 
 PlanBatch make_plan_batch(const std::vector<Plan>& plans) {
@@ -646,6 +681,15 @@ Status Engine::Impl::set_speed_history(int n) {
   return grow(c, "speed history");
 }
 
+Status Engine::Impl::set_route_context(int k) {
+  if (k == cfg.route_context) return Status::ok();
+  if (cfg.route_context != 0)
+    return Status::error(fmt::format("the refinement already reads a route context of {} target points", cfg.route_context));
+  ModelConfig c = cfg;
+  c.route_context = k;
+  return grow(c, "route context");
+}
+
 Result<FrameBatch> Engine::Impl::frame_input(const SensorFrame& f) const {
   return make_frame_batch({&f}, cfg);
 }
@@ -675,7 +719,7 @@ const std::vector<LayerWeights>& Engine::Impl::merged_weights() {
 
 PlanBatch Engine::Impl::critic_step(const Tensor& ctx, const PlanBatch& a0, const EngineSettings& s,
                                     std::string* critique, bool* well_formed, int* steps, int* tokens,
-                                    DecodeTrace* trace) {
+                                    DecodeTrace* trace, const Tensor& route_frame) {
   c10::InferenceMode guard;
   auto& m = *model;
   const int64_t na = kRoutePoints + kSpeedPoints;
@@ -696,7 +740,7 @@ PlanBatch Engine::Impl::critic_step(const Tensor& ctx, const PlanBatch& a0, cons
     if (critique) *critique = "";
     if (well_formed) *well_formed = true;
     if (steps) ++*steps;
-    return finish(m.refine_from(m.final_norm(h.narrow(1, T - na, na)), a0));
+    return finish(m.refine_from(m.final_norm(h.narrow(1, T - na, na)), a0, route_frame));
   }
   const int max_text = s.max_text_tokens > 0 ? std::min(s.max_text_tokens, cfg.max_text_tokens) : cfg.max_text_tokens;
   const int vocab = cfg.vocab_size;
@@ -815,10 +859,10 @@ PlanBatch Engine::Impl::critic_step(const Tensor& ctx, const PlanBatch& a0, cons
       (void)m.backbone(w, prefix, &cache, causal_mask(P));
     }
     cache.len = P;
-    return finish(expected_refinement(cache, P, a0, decision_beams(cache, P, s.expect_beams, max_text)));
+    return finish(expected_refinement(cache, P, a0, decision_beams(cache, P, s.expect_beams, max_text), route_frame));
   }
   Tensor h = run(true);
-  return finish(m.refine_from(m.final_norm(h.narrow(1, h.size(1) - na, na)), a0));
+  return finish(m.refine_from(m.final_norm(h.narrow(1, h.size(1) - na, na)), a0, route_frame));
 }
 
 namespace {
@@ -943,7 +987,7 @@ std::vector<Engine::Impl::DecisionBeam> Engine::Impl::decision_beams(KVCache& ca
 }
 
 PlanBatch Engine::Impl::expected_refinement(KVCache& cache, int64_t P, const PlanBatch& a0,
-                                            const std::vector<DecisionBeam>& beams) {
+                                            const std::vector<DecisionBeam>& beams, const Tensor& route_frame) {
   auto& m = *model;
   const int64_t na = kRoutePoints + kSpeedPoints;
   double mx = -std::numeric_limits<double>::infinity(), sum = 0;
@@ -964,7 +1008,7 @@ PlanBatch Engine::Impl::expected_refinement(KVCache& cache, int64_t P, const Pla
     const int64_t B = static_cast<int64_t>(group.size());
     Tensor h = run_after_prefix(rows, P, ids, true);
     PlanBatch a0b{a0.route.expand({B, -1, -1}), a0.speed.expand({B, -1, -1})};
-    PlanBatch r = m.refine_from(m.final_norm(h.narrow(1, h.size(1) - na, na)), a0b);
+    PlanBatch r = m.refine_from(m.final_norm(h.narrow(1, h.size(1) - na, na)), a0b, route_frame);
     Tensor wt = torch::tensor(w, torch::kDouble).to(torch::kFloat).view({B, 1, 1});
     mean.route.add_((r.route * wt).sum(0, true));
     mean.speed.add_((r.speed * wt).sum(0, true));
@@ -1051,7 +1095,8 @@ Result<EngineOutput> Engine::infer(const SensorFrame& frame, const EngineSetting
     for (int k = 0; k < settings.refine_steps; ++k) {
       std::string text;
       bool wf = true;
-      cur = impl_->critic_step(ctx, cur, settings, &text, &wf, &out.decode_steps, &out.text_tokens);
+      cur = impl_->critic_step(ctx, cur, settings, &text, &wf, &out.decode_steps, &out.text_tokens, nullptr,
+                               in->route_frame);
       out.refined.push_back(plan_from(cur, 0));
       out.critiques.push_back(std::move(text));
       out.well_formed.push_back(wf);
@@ -1202,7 +1247,8 @@ double measure_train_samples_per_s(Engine& engine, bool stage2, int batch, int s
   const auto& c = impl.cfg;
   torch::manual_seed(7);
   FrameBatch in{torch::rand({batch, 3, c.image_height, c.image_width}) * 2 - 1,
-                torch::randn({batch, c.n_targets, 2}) * 10, torch::rand({batch}) * 10, torch::randn({batch, 4})};
+                torch::randn({batch, c.n_targets, 2}) * 10, torch::rand({batch}) * 10, torch::randn({batch, 4}),
+                c.route_context > 0 ? torch::randn({batch, 2 * c.route_context + 1}) : Tensor()};
   PlanBatch gt{torch::randn({batch, kRoutePoints, 2}), torch::randn({batch, kSpeedPoints, 2})};
   std::string text =
       "risk: collision=True speed=True direction=False pedestrian=False stop_sign=False traffic_light=False\n"
@@ -1225,7 +1271,7 @@ double measure_train_samples_per_s(Engine& engine, bool stage2, int batch, int s
         ctx = m.encode_context(in);
         a0 = m.stage1(ctx);
       }
-      l = critic_loss(m.critic(m.critic_context(in, ctx), a0, &*tb, CriticMode::Language), &*tb, gt);
+      l = critic_loss(m.critic(m.critic_context(in, ctx), a0, &*tb, CriticMode::Language, in.route_frame), &*tb, gt);
     } else {
       l = stage1_loss(m.stage1(m.encode_context(in)), gt);
     }

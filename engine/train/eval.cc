@@ -161,7 +161,7 @@ Result<OpenLoopReport> evaluate_open_loop(model::Engine& engine, const criticdri
         std::string text;
         bool wf = false;
         int steps = 0, tokens = 0;
-        PlanBatch a1 = impl.critic_step(ctx, rough, s, &text, &wf, &steps, &tokens);
+        PlanBatch a1 = impl.critic_step(ctx, rough, s, &text, &wf, &steps, &tokens, nullptr, in->route_frame);
         v[2] = mean_l2(rough.route, gt.route), v[3] = mean_l2(rough.speed, gt.speed);
         v[4] = mean_l2(a1.route, gt.route), v[5] = mean_l2(a1.speed, gt.speed);
         if (sink) se.refined = model::plan_from(a1, 0), se.critique = text;
@@ -174,7 +174,7 @@ Result<OpenLoopReport> evaluate_open_loop(model::Engine& engine, const criticdri
                                              truth.message()));
           auto tb = model::make_text_batch({smp.critique}, engine.config());
           if (!tb) return Status::error(fmt::format("sample {} ({}): {}", i, smp.route_key, tb.message()));
-          PlanBatch ao = m.critic(ctx, rough, &*tb, model::CriticMode::Language).refined;
+          PlanBatch ao = m.critic(ctx, rough, &*tb, model::CriticMode::Language, in->route_frame).refined;
           v[8] = mean_l2(ao.route, gt.route), v[9] = mean_l2(ao.speed, gt.speed);
           if (sink) se.oracle = model::plan_from(ao, 0);
           if (auto gen = parse_critique(text)) {

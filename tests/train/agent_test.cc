@@ -205,6 +205,20 @@ TEST(TrainCli, Stage1TrainsResumesAndEvalPrintsAllSections) {
   EXPECT_EQ(bad_only.err.rfind("criticvla: --train-only 'moton': no critic parameter's name starts with it", 0), 0u)
       << bad_only.err;
   EXPECT_EQ(std::count(bad_only.err.begin(), bad_only.err.end(), '\n'), 1) << bad_only.err;
+  // --route-context 4: the route refinement reads the road ahead; driven by the agent, evaluated
+  // open loop (the samples' target points), a bad value refused at the command line.
+  CliRun rc = run_cli("train stage2 --data synthetic:36 --init " + dir + "/s2d/last.ckpt --out " + dir +
+                      "/s2r --epochs 1 --batch 8 --mix base --route-context 4 --train-only route_context,route_delta");
+  ASSERT_EQ(rc.code, 0) << rc.err;
+  CliRun dr = run_cli("route run --suite smoke --route 0 --agent criticvla --seed 1 --set agent.model=" + dir +
+                      "/s2r/last.ckpt --set agent.plan_every=4 --set sim.max_ticks=40 --json");
+  EXPECT_EQ(dr.code, 0) << dr.err;
+  CliRun erc = run_cli("eval open-loop --data synthetic:36 --model " + dir + "/s2r/last.ckpt --expect-beams 2 --json");
+  EXPECT_EQ(erc.code, 0) << erc.err;
+  CliRun bad_rc = run_cli("train stage2 --data synthetic:36 --init " + dir + "/last.ckpt --out " + dir +
+                          "/s2x --route-context 5");
+  EXPECT_EQ(bad_rc.code, 2);
+  EXPECT_EQ(bad_rc.err, "criticvla: --route-context: expected 0..4, got 5\n");
   CliRun bad_beta = run_cli("train stage2 --data synthetic:36 --init " + dir + "/last.ckpt --out " + dir +
                             "/s2x --smooth-l1-beta 0");
   EXPECT_EQ(bad_beta.code, 2);
