@@ -130,23 +130,9 @@ void add_eval_commands(CLI::App& app) {
     std::function<bool(int64_t)> file_split;
     auto data = open_train_data(o->data, &info, &file_split);
     if (!data) return fail(kExitBadInput, data.message());
-    // The split the checkpoint was trained with (manifest.split), unless overridden.
-    const nlohmann::json split = meta.manifest.value("split", nlohmann::json::object());
-    double fraction = o->val_fraction >= 0 ? o->val_fraction : split.value("val_fraction", 0.1);
-    uint64_t seed = o->seed >= 0 ? static_cast<uint64_t>(o->seed) : split.value("seed", uint64_t{1});
-    // A dataset file's own split unless the checkpoint was trained on another one (or overridden).
-    const bool use_file = file_split && o->val_fraction < 0 && o->seed < 0 &&
-                          (split.empty() || split.value("by", std::string()).rfind("dataset file", 0) == 0);
-    std::vector<int64_t> idx;
-    if (o->split == "all") {
-      for (int64_t i = 0; i < (*data)->size(); ++i) idx.push_back(i);
-    } else if (use_file) {
-      for (int64_t i = 0; i < (*data)->size(); ++i)
-        if (file_split(i) == (o->split == "val")) idx.push_back(i);
-    } else {
-      auto s = train::split_by_route(**data, fraction, seed);
-      idx = o->split == "val" ? s.val : s.train;
-    }
+    std::string split_text;
+    std::vector<int64_t> idx =
+        checkpoint_split(**data, file_split, meta.manifest, o->split, o->val_fraction, o->seed, &split_text);
     if (keys) {
       std::vector<int64_t> kept;
       for (int64_t i : idx)
@@ -178,9 +164,7 @@ void add_eval_commands(CLI::App& app) {
     rep->model_path = o->model;
     rep->model_stage = meta.stage;
     rep->data = o->data;
-    rep->split = o->split == "all" ? "all"
-                 : use_file ? o->split + " (the dataset file's split)"
-                            : fmt::format("{} (routes by key, seed {}, fraction {})", o->split, seed, fraction);
+    rep->split = split_text;
     if (keys) rep->split += fmt::format(", route keys matching '{}'", o->route_keys);
     if (o->json)
       std::cout << rep->to_json().dump(2) << std::endl;

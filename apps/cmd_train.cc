@@ -18,6 +18,7 @@
 #include "apps/commands.h"
 #include "apps/train_data.h"
 #include "engine/model/engine.h"
+#include "engine/train/data_split.h"
 #include "engine/train/synthetic_samples.h"
 #include "engine/train/trainer.h"
 
@@ -132,6 +133,35 @@ void add_common(CLI::App* c, TrainCli& o) {
       ->check(CLI::Range(0, 1000000));
 }
 
+}  // namespace
+
+std::vector<int64_t> checkpoint_split(const criticdrive::SampleSource& data, const std::function<bool(int64_t)>& val_of,
+                                      const nlohmann::json& manifest, const std::string& which, double val_fraction,
+                                      int64_t seed, std::string* described) {
+  const nlohmann::json split = manifest.value("split", nlohmann::json::object());
+  const double fraction = val_fraction >= 0 ? val_fraction : split.value("val_fraction", 0.1);
+  const uint64_t s = seed >= 0 ? static_cast<uint64_t>(seed) : split.value("seed", uint64_t{1});
+  // A dataset file's own split unless the checkpoint was trained on another one (or overridden).
+  const bool use_file = val_of && val_fraction < 0 && seed < 0 &&
+                        (split.empty() || split.value("by", std::string()).rfind("dataset file", 0) == 0);
+  std::vector<int64_t> idx;
+  if (which == "all") {
+    for (int64_t i = 0; i < data.size(); ++i) idx.push_back(i);
+    *described = "all";
+  } else if (use_file) {
+    for (int64_t i = 0; i < data.size(); ++i)
+      if (val_of(i) == (which == "val")) idx.push_back(i);
+    *described = which + " (the dataset file's split)";
+  } else {
+    auto r = train::split_by_route(data, fraction, s);
+    idx = which == "val" ? r.val : r.train;
+    *described = fmt::format("{} (routes by key, seed {}, fraction {})", which, s, fraction);
+  }
+  return idx;
+}
+
+namespace {
+
 void run_train(TrainCli& o) {
   o.opt.augment.enabled = !o.no_augment;
   o.opt.tty = ::isatty(::fileno(stderr)) != 0;
@@ -148,9 +178,6 @@ void run_train(TrainCli& o) {
       return fail(kExitBadInput, "--refine-reads needs stage2 with the language critic");
     if (o.opt.speed_history != -1 && o.opt.speed_history != 0 && o.opt.speed_history != 2)
       return fail(kExitBadInput, fmt::format("--speed-history: expected 0 or 2, got {}", o.opt.speed_history));
-    if (o.opt.route_context < -1 || o.opt.route_context > model::kMaxRouteContext)
-      return fail(kExitBadInput,
-                  fmt::format("--route-context: expected 0..{}, got {}", model::kMaxRouteContext, o.opt.route_context));
     std::error_code ec;
     if (!fs::is_regular_file(o.opt.init, ec)) return fail(kExitBadInput, "--init " + o.opt.init + ": no such file");
   }
@@ -224,10 +251,6 @@ void add_train_commands(CLI::App& app) {
   s2->add_option("--speed-history", o2->opt.speed_history,
                  "2: the critic also reads the ego's speed 0.25 s and 0.5 s ago (0: one frame, as Stage-1; "
                  "default: the --init checkpoint's)");
-  s2->add_option("--route-context", o2->opt.route_context,
-                 "K > 0: the route refinement also reads A0's route, the ego's speed and the first K target points "
-                 "(5, 15, 30, 50 m ahead) through the route context adaptor (0: none, the paper; default: the --init "
-                 "checkpoint's)");
   s2->add_option("--train-only", o2->opt.train_only,
                  "Train only the critic parameters whose names start with one of these comma-separated prefixes, "
                  "e.g. motion_adaptor (default: the whole critic)")
@@ -241,6 +264,7 @@ void add_train_commands(CLI::App& app) {
     std::vector<std::string> config;
     uint64_t seed = 1;
   };
+  add_train_polish_command(*tr);
   auto oi = std::make_shared<InitOpts>();
   auto* in = tr->add_subcommand("init", "Write a freshly initialised (untrained) checkpoint, stage \"init\" (smoke tests)");
   in->add_option("--out", oi->out, "Checkpoint file to write")->required();

@@ -29,7 +29,8 @@ void add_annotate_commands(CLI::App& app);  // annotate; bench annotate (after a
 void add_bench_annotate_command(CLI::App& bench);  // bench annotate, from add_annotate_commands
 void add_report_commands(CLI::App& app);    // report, nightly compare
 void add_dataset_commands(CLI::App& app);   // dataset build|stats|show (CriticDrive)
-void add_train_commands(CLI::App& app);     // train stage1|stage2|init
+void add_train_commands(CLI::App& app);     // train stage1|stage2|init (and polish)
+void add_train_polish_command(CLI::App& train);  // train polish, from add_train_commands
 void add_eval_commands(CLI::App& app);      // eval open-loop
 void add_analyze_commands(CLI::App& app);   // analyze theorem
 

@@ -3,6 +3,7 @@
 #include <functional>
 #include <memory>
 #include <string>
+#include <vector>
 
 #include <nlohmann/json.hpp>
 
@@ -18,5 +19,13 @@ namespace cvla::app {
 Result<std::unique_ptr<criticdrive::SampleSource>> open_train_data(const std::string& spec, nlohmann::json* info,
                                                                    std::function<bool(int64_t)>* val_of,
                                                                    std::function<int(int64_t, int)>* fold_of = nullptr);
+
+// The samples of `which` ("train", "val" or "all") of `data` under the split the checkpoint whose
+// manifest is `manifest` was trained with: the dataset file's own (`val_of`, may be empty) unless
+// the checkpoint recorded another one or val_fraction / seed (>= 0) override it, routes by key hash
+// (train::split_by_route) otherwise. `described` gets how the split was made, for reports.
+std::vector<int64_t> checkpoint_split(const criticdrive::SampleSource& data, const std::function<bool(int64_t)>& val_of,
+                                      const nlohmann::json& manifest, const std::string& which, double val_fraction,
+                                      int64_t seed, std::string* described);
 
 }  // namespace cvla::app

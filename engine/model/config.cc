@@ -37,7 +37,7 @@ nlohmann::json every_field(const ModelConfig& c) {
   j["refine_reads"] = c.refine_reads;
   j["vision_lora_rank"] = c.vision_lora_rank;
   j["speed_history"] = c.speed_history;
-  j["route_context"] = c.route_context;
+  j["polish_targets"] = c.polish_targets;
   return j;
 }
 
@@ -78,8 +78,8 @@ Status ModelConfig::finalize() {
   if (max_text_tokens < 8 || max_text_tokens > 512) return bad("max_text_tokens must be in 8..512");
   if (vision_lora_rank < 0) return bad("vision_lora_rank must be >= 0");
   if (speed_history != 0 && speed_history != 2) return bad("speed_history must be 0 or 2");
-  if (route_context < 0 || route_context > kMaxRouteContext)
-    return bad(fmt::format("route_context must be in 0..{} (target points)", kMaxRouteContext));
+  if (polish_targets < 0 || polish_targets > kMaxPolishTargets)
+    return bad(fmt::format("polish_targets must be in 0..{}", kMaxPolishTargets));
   if (refine_reads != "all" && refine_reads != "decisions")
     return bad("refine_reads must be all or decisions, not '" + refine_reads + "'");
   if (vocab_size != tk.size() || tokenizer != tk.version())
@@ -107,7 +107,7 @@ nlohmann::json ModelConfig::to_json() const {
   if (refine_reads != "all") j["refine_reads"] = refine_reads;
   if (vision_lora_rank != 0) j["vision_lora_rank"] = vision_lora_rank;
   if (speed_history != 0) j["speed_history"] = speed_history;
-  if (route_context != 0) j["route_context"] = route_context;
+  if (polish_targets != 0) j["polish_targets"] = polish_targets;
   return j;
 }
 
@@ -143,7 +143,7 @@ Result<ModelConfig> ModelConfig::from_json(const nlohmann::json& j) {
   if (j.contains("refine_reads")) get(j, "refine_reads", c.refine_reads, err);  // absent before it existed
   if (j.contains("vision_lora_rank")) get(j, "vision_lora_rank", c.vision_lora_rank, err);  // likewise
   if (j.contains("speed_history")) get(j, "speed_history", c.speed_history, err);  // likewise
-  if (j.contains("route_context")) get(j, "route_context", c.route_context, err);  // likewise
+  if (j.contains("polish_targets")) get(j, "polish_targets", c.polish_targets, err);  // likewise
   if (!err.empty()) return Status::error(err);
   auto known = every_field(c);
   for (auto it = j.begin(); it != j.end(); ++it)
@@ -223,9 +223,9 @@ FlopsEstimate estimate_flops(const ModelConfig& c, int text_tokens) {
   double lm = 2.0 * text * d * c.vocab_size;
   if (c.vision_lora_rank > 0) f.critic_vision = f.vision;  // LoRA merged into the kernels: same cost
   const double motion = c.speed_history > 0 ? 2.0 * (4 * sh + sh * sh + sh * d) : 0.0;  // one row
-  const double rc_in = kRoutePoints * 2 + 1 + 2 * c.route_context, rh = 2 * sh;
-  const double route_ctx = c.route_context > 0 ? 2.0 * (rc_in * rh + rh * rh + rh * d) + kRoutePoints * d : 0.0;
-  adaptor += route_ctx;
+  const double ph = polish_hidden(c), pf = polish_frame_inputs(c);
+  for (const double pts : {2.0 * kRoutePoints, 2.0 * kSpeedPoints})  // one row through each MLP
+    adaptor += c.polish_targets > 0 ? 2.0 * ((2 * pts + pf) * ph + ph * ph + ph * pts) : 0.0;
   f.critic = f.critic_vision + motion + enc + backbone(prefix + text + na, 0) + lm + adaptor;
   f.implicit_critic = f.critic_vision + motion + enc + backbone(prefix + na, 0) + adaptor;
   return f;
@@ -299,6 +299,10 @@ Result<EngineSettings> EngineSettings::from_map(const std::map<std::string, std:
         s.expect_beams = std::stoi(v, &used);
         if (used != v.size() || s.expect_beams < 0 || s.expect_beams > kMaxExpectBeams)
           return bad(k, v, fmt::format("an integer in 0..{}", kMaxExpectBeams));
+      } else if (k == "polish") {
+        if (v == "on" || v == "true" || v == "1") s.polish = true;
+        else if (v == "off" || v == "false" || v == "0") s.polish = false;
+        else return bad(k, v, "on or off");
       } else if (k == "max_text") {
         s.max_text_tokens = std::stoi(v, &used);
         if (used != v.size() || s.max_text_tokens < 1) return bad(k, v, "a positive integer");

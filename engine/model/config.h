@@ -18,8 +18,8 @@ namespace cvla::model {
 // Everything that fixes the shapes of the weights. Stored in every checkpoint; a checkpoint loads
 // only into the same ModelConfig (compared field by field, the first difference is the message).
 // The target points a sensor frame carries (SensorFrame::target_points: 5, 15, 30, 50 m ahead):
-// the most a route context adaptor reads (ModelConfig::route_context).
-constexpr int kMaxRouteContext = 4;
+// the most the polish adaptor reads (ModelConfig::polish_targets).
+constexpr int kMaxPolishTargets = 4;
 
 struct ModelConfig {
   // Vision encoder: the front image is area-resized to image_height x image_width, then a stack of
@@ -66,18 +66,19 @@ struct ModelConfig {
   // acceleration does (correlation 0.39 on training MGS samples). Stage-1 does not read it. Adds
   // weights (a Stage-2 option: `train stage2 --speed-history`); absent in a checkpoint's config = 0.
   int speed_history = 0;
-  // The refinement's view of the road ahead. 0 (the paper): the route refinement queries read
-  // only the backbone. K > 0: a route context adaptor (3-layer ReLU MLP: A0's 20 route points,
-  // the ego's speed and the first K of the frame's target points (5, 15, 30, 50 m ahead) ->
-  // 2 state_hidden -> 2 state_hidden -> d) whose output is added to every route refinement
-  // query's output before the route DeltaAdaptor; its last layer starts at zero, so a grown model
-  // first refines exactly as without it. The critique and the refined speed do not depend on it.
-  // Why: on the model's own plans, an MLP of those inputs alone predicts Stage-1's route residual
-  // (held-out MGS route L2 0.279 -> 0.251 m with K = 4, 0.265 with K = 2) where the critic's
-  // refinement does not (0.285); Stage-1 reads two target points through one state token each,
-  // and none beyond 15 m. Adds weights (a Stage-2 option: `train stage2 --route-context`); absent
-  // in a checkpoint's config = 0.
-  int route_context = 0;
+  // The polish adaptor, the last part of a critic step. 0 (the paper): none. K > 0: two 3-layer
+  // ReLU MLPs, one for the route and one for the speed points, each reading that part of the step's
+  // refined plan A1 and of its input plan A0, the ego's speed, its two recent speed changes
+  // (motion_features) and the first K target points (5, 15, 30, 50 m ahead); their outputs
+  // (metres) are added to A1. Its last layer starts at zero, so
+  // a grown model steps exactly as without it. It is fitted after Stage-2, on the critic's own
+  // greedy refinements of training samples (`train polish`), and never reads the critique text.
+  // Why: the refinement is trained reading the annotator's critique and runs on its own, and on
+  // the model's own plans it moves them further from the expert (held-out MGS route / speed L2
+  // 0.279 / 0.637 -> 0.285 / 0.783 m); an MLP of these inputs fitted offline to the residual takes
+  // them to 0.251 / 0.493. Stage-1 reads two target points and no motion. Adds weights; absent in a
+  // checkpoint's config = 0.
+  int polish_targets = 0;
   // Input scales (inputs are multiplied by these).
   double target_scale = 0.05, speed_scale = 0.1, plan_scale = 0.1;
   // The tokenizer's vocabulary (size and version) the language head was built for.
@@ -109,6 +110,12 @@ struct FlopsEstimate {
   int text_tokens = 0;
 };
 FlopsEstimate estimate_flops(const ModelConfig& c, int text_tokens);
+
+// The polish adaptor's widths (ModelConfig::polish_targets = K > 0): the route MLP reads A1's and
+// A0's route (2 x 40 values) and the frame's polish_features (2K + 5), the speed MLP A1's and A0's
+// speed points (2 x 20) and the same; 2 state_hidden hidden each.
+inline int polish_frame_inputs(const ModelConfig& c) { return 2 * c.polish_targets + 5; }
+inline int polish_hidden(const ModelConfig& c) { return 2 * c.state_hidden; }
 
 enum class CriticMode { None, Language, Implicit };
 enum class SpeedMerge { Refined, Slower, Input };
@@ -160,10 +167,14 @@ struct EngineSettings {
   // greedy refinement. Why: under an L2 loss the best single plan for an uncertain decision is the
   // mean of the plans for its outcomes, and a wrong hard "reduce speed" moves a good plan far.
   int expect_beams = 0;
+  // Whether a critic step ends with the model's polish adaptor (agent.polish=on|off; a model
+  // without one, ModelConfig::polish_targets = 0, has nothing to apply). Off: the ablation.
+  bool polish = true;
 
   // From agent/campaign settings: mode=stage1|critic|implicit, steps=K (0: Stage-1 only), noise=SIGMA,
   // noise_seed=N, decode=constrained|free, kv_cache=true|false, max_text=N, gate=off|risk,
-  // risk_margin=M, action_margin=M, speed_merge=refined|slower|input, route_merge=refined|flagged|input, expect_beams=K.
+  // risk_margin=M, action_margin=M, speed_merge=refined|slower|input, route_merge=refined|flagged|input, expect_beams=K,
+  // polish=on|off.
   // Unknown keys are left alone (the agent has its own); bad values -> one-line error.
   static Result<EngineSettings> from_map(const std::map<std::string, std::string>& kv);
   // The combinations a model cannot run, as a one-line error: expect_beams with a refinement that

@@ -53,7 +53,7 @@ class ModelAgent : public Agent {
     static const char* known[] = {"model",       "mode",          "steps",       "noise",      "noise_seed",
                                   "decode",      "kv_cache",      "max_text",    "gate",       "risk_margin",
                                   "action_margin", "speed_merge", "route_merge", "plan_every", "creep",      "speed",
-                                  "checkpoint",  "checkpoint_epoch", "expect_beams", "standing_history"};
+                                  "checkpoint",  "checkpoint_epoch", "expect_beams", "standing_history", "polish"};
     std::map<std::string, std::string> engine_keys;
     for (const auto& [k, v] : ctx.settings) {
       if (std::find_if(std::begin(known), std::end(known), [&](const char* n) { return k == n; }) == std::end(known))
@@ -161,8 +161,8 @@ class ModelAgent : public Agent {
     if (!last_ || steps_ % plan_every_ == 0) {
       if (frame.front.empty())
         return Status::error(name() + ": no front camera image in the sensor frame (is sim.camera off?)");
-      auto r = engine_->config().speed_history > 0 ? engine_->infer(past_.fill(frame), settings_)
-                                                   : engine_->infer(frame, settings_);
+      const bool reads_motion = engine_->config().speed_history > 0 || engine_->config().polish_targets > 0;
+      auto r = reads_motion ? engine_->infer(past_.fill(frame), settings_) : engine_->infer(frame, settings_);
       if (!r) return Status::error(name() + ": " + r.message());
       count(*r);
       last_ = std::move(*r);
@@ -198,7 +198,7 @@ class ModelAgent : public Agent {
   }
 
  private:
-  PastSpeeds past_;  // the ego's recent speeds, for a speed_history critic
+  PastSpeeds past_;  // the ego's recent speeds, for a speed_history critic or a polish adaptor
   static constexpr std::array<const char*, 6> kRiskNames = {"collision",  "speed",     "direction",
                                                              "pedestrian", "stop_sign", "traffic_light"};
   // Counts one engine call: its critiques and the risks they flag ("<risk>=True" in the text).

@@ -35,8 +35,10 @@
 //   expect_beams K: A1 = the probability-weighted mean of the refinements of the K most probable
 //               decision prefixes (EngineSettings::expect_beams; default 0: the greedy critique's;
 //               needs a model with refine_reads = decisions)
+//   polish      on | off: end each critic step with the model's polish adaptor, when it has one
+//               (ModelConfig::polish_targets; EngineSettings::polish; default on)
 //   standing_history dataset | known: for a critic that reads the ego's past speeds
-//               (speed_history), whether a past tick after more than kStillGrace s of standing is
+//               (speed_history) or a polish adaptor, whether a past tick after more than kStillGrace s of standing is
 //               unknown, as the dataset has it (default), or known
 //   plan_every  run the engine every N agent steps, 1..20 (default 2)
 //   creep       on | off: the controller's deadlock creep (default on)

@@ -147,14 +147,15 @@ CriticImpl::CriticImpl(const ModelConfig& c)
   if (c.speed_history > 0)
     motion_adaptor = register_module(
         "motion_adaptor", Mlp(std::vector<int64_t>{4, c.state_hidden, c.state_hidden, d}, Act::ReLU));
-  if (c.route_context > 0) {
-    const int64_t in = 2 * kRoutePoints + 2 * c.route_context + 1, h = 2 * c.state_hidden;
-    route_context = register_module("route_context", Mlp(std::vector<int64_t>{in, h, h, d}, Act::ReLU));
+  if (c.polish_targets > 0) {
+    const int64_t h = polish_hidden(c), f = polish_frame_inputs(c), r = 2 * kRoutePoints, s = 2 * kSpeedPoints;
+    polish_route = register_module("polish_route", Mlp(std::vector<int64_t>{2 * r + f, h, h, r}, Act::ReLU));
+    polish_speed = register_module("polish_speed", Mlp(std::vector<int64_t>{2 * s + f, h, h, s}, Act::ReLU));
   }
   // A1 = A0 at initialisation: the last DeltaAdaptor layers start at zero.
   torch::NoGradGuard ng;
-  // And an added adaptor starts silent: the critic first reads and refines exactly as without it.
-  for (Mlp* m : {&motion_adaptor, &route_context}) {
+  // And an added adaptor starts silent: the model first runs exactly as without it.
+  for (Mlp* m : {&motion_adaptor, &polish_route, &polish_speed}) {
     if (!*m) continue;
     (*m)->layers.back()->weight.zero_();
     (*m)->layers.back()->bias.zero_();
@@ -363,20 +364,24 @@ Tensor CriticVLAImpl::text_embed(const Tensor& ids, int64_t offset) {
   return at::embedding(critic_->tok_emb, ids) + critic_->text_pos.narrow(0, offset, ids.size(1));
 }
 
-PlanBatch CriticVLAImpl::refine_from(const Tensor& hq, const PlanBatch& a0, const Tensor& route_frame) {
-  Tensor hr = hq.narrow(1, 0, kRoutePoints);
-  if (cfg_.route_context > 0) {
-    TORCH_CHECK(route_frame.defined(), "refine_from(): a route_context refinement needs the frame's route features");
-    const int64_t B = a0.route.size(0);
-    TORCH_CHECK(route_frame.size(-1) == 2 * cfg_.route_context + 1, "refine_from(): route features have ",
-                route_frame.size(-1), " values, expected ", 2 * cfg_.route_context + 1);
-    Tensor rf = route_frame.size(0) == B ? route_frame : route_frame.expand({B, -1});
-    Tensor in = torch::cat({(a0.route * cfg_.plan_scale).reshape({B, 2 * kRoutePoints}), rf}, 1);
-    hr = hr + critic_->route_context->forward(in).unsqueeze(1);
-  }
-  PlanBatch delta{critic_->route_delta->forward(hr),
+PlanBatch CriticVLAImpl::refine_from(const Tensor& hq, const PlanBatch& a0) {
+  PlanBatch delta{critic_->route_delta->forward(hq.narrow(1, 0, kRoutePoints)),
                   critic_->speed_delta->forward(hq.narrow(1, kRoutePoints, kSpeedPoints))};
   return {a0.route + delta.route, a0.speed + delta.speed};
+}
+
+PlanBatch CriticVLAImpl::polish(const PlanBatch& a0, const PlanBatch& a1, const Tensor& frame) {
+  TORCH_CHECK(cfg_.polish_targets > 0, "polish(): the model has no polish adaptor");
+  TORCH_CHECK(frame.defined() && frame.dim() == 2 && frame.size(1) == polish_frame_inputs(cfg_),
+              "polish(): the frame's polish features are missing or have the wrong width");
+  const int64_t B = a1.route.size(0), nr = 2 * kRoutePoints, ns = 2 * kSpeedPoints;
+  const double s = cfg_.plan_scale;
+  Tensor f = frame.size(0) == B ? frame : frame.expand({B, -1});
+  Tensor route = critic_->polish_route->forward(
+      torch::cat({(a1.route * s).reshape({B, nr}), (a0.route * s).reshape({-1, nr}).expand({B, nr}), f}, 1));
+  Tensor speed = critic_->polish_speed->forward(
+      torch::cat({(a1.speed * s).reshape({B, ns}), (a0.speed * s).reshape({-1, ns}).expand({B, ns}), f}, 1));
+  return {a1.route + route.view({B, kRoutePoints, 2}), a1.speed + speed.view({B, kSpeedPoints, 2})};
 }
 
 Tensor CriticVLAImpl::critic_prefix(const Tensor& ctx, const PlanBatch& a0, CriticMode mode) {
@@ -386,7 +391,7 @@ Tensor CriticVLAImpl::critic_prefix(const Tensor& ctx, const PlanBatch& a0, Crit
 }
 
 CriticForward CriticVLAImpl::critic(const Tensor& ctx, const PlanBatch& a0, const TextBatch* text,
-                                    CriticMode mode, const Tensor& route_frame) {
+                                    CriticMode mode) {
   TORCH_CHECK(mode != CriticMode::None, "critic(): mode must be Language or Implicit");
   const int64_t B = ctx.size(0), d = cfg_.d_model, na = kRoutePoints + kSpeedPoints;
   Tensor prefix = critic_prefix(ctx, a0, mode);
@@ -431,7 +436,7 @@ CriticForward CriticVLAImpl::critic(const Tensor& ctx, const PlanBatch& a0, cons
     Tensor h = backbone(w, x, nullptr, causal_mask(T));
     hq = final_norm(h.narrow(1, T - na, na));
   }
-  out.refined = refine_from(hq, a0, route_frame);
+  out.refined = refine_from(hq, a0);
   out.delta = {out.refined.route - a0.route, out.refined.speed - a0.speed};
   return out;
 }
@@ -511,7 +516,7 @@ Result<Tensor> image_tensor(const Image& img, const ModelConfig& c, bool generic
 Result<FrameBatch> make_frame_batch(const std::vector<const SensorFrame*>& frames, const ModelConfig& c) {
   const int64_t B = static_cast<int64_t>(frames.size());
   std::vector<Tensor> imgs;
-  std::vector<float> tp(static_cast<size_t>(B * c.n_targets * 2), 0.f), sp(static_cast<size_t>(B), 0.f), mo, rf;
+  std::vector<float> tp(static_cast<size_t>(B * c.n_targets * 2), 0.f), sp(static_cast<size_t>(B), 0.f), mo, pf;
   for (int64_t b = 0; b < B; ++b) {
     const SensorFrame& f = *frames[static_cast<size_t>(b)];
     for (float x : motion_features(f.speed, f.past_speed, f.past_speed_known)) mo.push_back(x);
@@ -520,16 +525,15 @@ Result<FrameBatch> make_frame_batch(const std::vector<const SensorFrame*>& frame
     imgs.push_back(*t);
     put_targets(f.target_points, c.n_targets, &tp[static_cast<size_t>(b * c.n_targets * 2)]);
     sp[static_cast<size_t>(b)] = static_cast<float>(f.speed);
-    if (c.route_context > 0)
-      for (float x : route_frame_features(f.target_points, f.speed, c)) rf.push_back(x);
+    if (c.polish_targets > 0)
+      for (float x : polish_features(f, c)) pf.push_back(x);
   }
   FrameBatch out;
   out.image = B == 1 ? imgs[0] : torch::cat(imgs, 0);
   out.targets = torch::from_blob(tp.data(), {B, c.n_targets, 2}, torch::kFloat).clone();
   out.speed = torch::from_blob(sp.data(), {B}, torch::kFloat).clone();
   out.motion = torch::from_blob(mo.data(), {B, 4}, torch::kFloat).clone();
-  if (c.route_context > 0)
-    out.route_frame = torch::from_blob(rf.data(), {B, 2 * c.route_context + 1}, torch::kFloat).clone();
+  if (c.polish_targets > 0) out.polish = torch::from_blob(pf.data(), {B, polish_frame_inputs(c)}, torch::kFloat).clone();
   return out;
 }
 
@@ -545,12 +549,15 @@ void put_targets(const std::vector<Vec2>& pts, int n, float* out) {
   }
 }
 
-std::vector<float> route_frame_features(const std::vector<Vec2>& targets, double speed, const ModelConfig& c) {
-  std::vector<float> f(static_cast<size_t>(2 * c.route_context + 1));
-  put_targets(targets, c.route_context, f.data());
-  for (int i = 0; i < 2 * c.route_context; ++i) f[static_cast<size_t>(i)] *= static_cast<float>(c.target_scale);
-  f.back() = static_cast<float>(speed * c.speed_scale);
-  return f;
+std::vector<float> polish_features(const SensorFrame& f, const ModelConfig& c) {
+  const int k = c.polish_targets;
+  std::vector<float> out(static_cast<size_t>(polish_frame_inputs(c)));
+  put_targets(f.target_points, k, out.data());
+  for (int i = 0; i < 2 * k; ++i) out[static_cast<size_t>(i)] *= static_cast<float>(c.target_scale);
+  out[static_cast<size_t>(2 * k)] = static_cast<float>(f.speed * c.speed_scale);
+  auto m = motion_features(f.speed, f.past_speed, f.past_speed_known);
+  std::copy(m.begin(), m.end(), out.begin() + 2 * k + 1);
+  return out;
 }
 
 PlanBatch make_plan_batch(const std::vector<Plan>& plans) {
@@ -681,13 +688,13 @@ Status Engine::Impl::set_speed_history(int n) {
   return grow(c, "speed history");
 }
 
-Status Engine::Impl::set_route_context(int k) {
-  if (k == cfg.route_context) return Status::ok();
-  if (cfg.route_context != 0)
-    return Status::error(fmt::format("the refinement already reads a route context of {} target points", cfg.route_context));
+Status Engine::Impl::set_polish_targets(int k) {
+  if (k == cfg.polish_targets) return Status::ok();
+  if (cfg.polish_targets != 0)
+    return Status::error(fmt::format("the model already has a polish adaptor reading {} target points", cfg.polish_targets));
   ModelConfig c = cfg;
-  c.route_context = k;
-  return grow(c, "route context");
+  c.polish_targets = k;
+  return grow(c, "polish adaptor");
 }
 
 Result<FrameBatch> Engine::Impl::frame_input(const SensorFrame& f) const {
@@ -719,14 +726,17 @@ const std::vector<LayerWeights>& Engine::Impl::merged_weights() {
 
 PlanBatch Engine::Impl::critic_step(const Tensor& ctx, const PlanBatch& a0, const EngineSettings& s,
                                     std::string* critique, bool* well_formed, int* steps, int* tokens,
-                                    DecodeTrace* trace, const Tensor& route_frame) {
+                                    DecodeTrace* trace, const Tensor& polish_frame) {
   c10::InferenceMode guard;
   auto& m = *model;
   const int64_t na = kRoutePoints + kSpeedPoints;
   const auto& w = merged_weights();
   Tensor queries = m.critic_->refine_queries.unsqueeze(0);
   std::string text;  // the generated critique (empty in implicit mode)
+  const bool polish = s.polish && cfg.polish_targets > 0;
+  TORCH_CHECK(!polish || polish_frame.defined(), "critic step: the polish adaptor needs the frame's polish features");
   auto finish = [&](PlanBatch a1) {
+    if (polish) a1 = m.polish(a0, a1, polish_frame);
     if (s.speed_merge == SpeedMerge::Slower) a1 = keep_slower_speed(a0, std::move(a1));
     if (s.speed_merge == SpeedMerge::Input) a1.speed = a0.speed.clone();
     if (s.route_merge == RouteMerge::Input || (s.route_merge == RouteMerge::Flagged && !critique_flags_direction(text)))
@@ -740,7 +750,7 @@ PlanBatch Engine::Impl::critic_step(const Tensor& ctx, const PlanBatch& a0, cons
     if (critique) *critique = "";
     if (well_formed) *well_formed = true;
     if (steps) ++*steps;
-    return finish(m.refine_from(m.final_norm(h.narrow(1, T - na, na)), a0, route_frame));
+    return finish(m.refine_from(m.final_norm(h.narrow(1, T - na, na)), a0));
   }
   const int max_text = s.max_text_tokens > 0 ? std::min(s.max_text_tokens, cfg.max_text_tokens) : cfg.max_text_tokens;
   const int vocab = cfg.vocab_size;
@@ -859,10 +869,10 @@ PlanBatch Engine::Impl::critic_step(const Tensor& ctx, const PlanBatch& a0, cons
       (void)m.backbone(w, prefix, &cache, causal_mask(P));
     }
     cache.len = P;
-    return finish(expected_refinement(cache, P, a0, decision_beams(cache, P, s.expect_beams, max_text), route_frame));
+    return finish(expected_refinement(cache, P, a0, decision_beams(cache, P, s.expect_beams, max_text)));
   }
   Tensor h = run(true);
-  return finish(m.refine_from(m.final_norm(h.narrow(1, h.size(1) - na, na)), a0, route_frame));
+  return finish(m.refine_from(m.final_norm(h.narrow(1, h.size(1) - na, na)), a0));
 }
 
 namespace {
@@ -987,7 +997,7 @@ std::vector<Engine::Impl::DecisionBeam> Engine::Impl::decision_beams(KVCache& ca
 }
 
 PlanBatch Engine::Impl::expected_refinement(KVCache& cache, int64_t P, const PlanBatch& a0,
-                                            const std::vector<DecisionBeam>& beams, const Tensor& route_frame) {
+                                            const std::vector<DecisionBeam>& beams) {
   auto& m = *model;
   const int64_t na = kRoutePoints + kSpeedPoints;
   double mx = -std::numeric_limits<double>::infinity(), sum = 0;
@@ -1008,7 +1018,7 @@ PlanBatch Engine::Impl::expected_refinement(KVCache& cache, int64_t P, const Pla
     const int64_t B = static_cast<int64_t>(group.size());
     Tensor h = run_after_prefix(rows, P, ids, true);
     PlanBatch a0b{a0.route.expand({B, -1, -1}), a0.speed.expand({B, -1, -1})};
-    PlanBatch r = m.refine_from(m.final_norm(h.narrow(1, h.size(1) - na, na)), a0b, route_frame);
+    PlanBatch r = m.refine_from(m.final_norm(h.narrow(1, h.size(1) - na, na)), a0b);
     Tensor wt = torch::tensor(w, torch::kDouble).to(torch::kFloat).view({B, 1, 1});
     mean.route.add_((r.route * wt).sum(0, true));
     mean.speed.add_((r.speed * wt).sum(0, true));
@@ -1095,8 +1105,7 @@ Result<EngineOutput> Engine::infer(const SensorFrame& frame, const EngineSetting
     for (int k = 0; k < settings.refine_steps; ++k) {
       std::string text;
       bool wf = true;
-      cur = impl_->critic_step(ctx, cur, settings, &text, &wf, &out.decode_steps, &out.text_tokens, nullptr,
-                               in->route_frame);
+      cur = impl_->critic_step(ctx, cur, settings, &text, &wf, &out.decode_steps, &out.text_tokens, nullptr, in->polish);
       out.refined.push_back(plan_from(cur, 0));
       out.critiques.push_back(std::move(text));
       out.well_formed.push_back(wf);
@@ -1247,8 +1256,7 @@ double measure_train_samples_per_s(Engine& engine, bool stage2, int batch, int s
   const auto& c = impl.cfg;
   torch::manual_seed(7);
   FrameBatch in{torch::rand({batch, 3, c.image_height, c.image_width}) * 2 - 1,
-                torch::randn({batch, c.n_targets, 2}) * 10, torch::rand({batch}) * 10, torch::randn({batch, 4}),
-                c.route_context > 0 ? torch::randn({batch, 2 * c.route_context + 1}) : Tensor()};
+                torch::randn({batch, c.n_targets, 2}) * 10, torch::rand({batch}) * 10, torch::randn({batch, 4}), Tensor()};
   PlanBatch gt{torch::randn({batch, kRoutePoints, 2}), torch::randn({batch, kSpeedPoints, 2})};
   std::string text =
       "risk: collision=True speed=True direction=False pedestrian=False stop_sign=False traffic_light=False\n"
@@ -1271,7 +1279,7 @@ double measure_train_samples_per_s(Engine& engine, bool stage2, int batch, int s
         ctx = m.encode_context(in);
         a0 = m.stage1(ctx);
       }
-      l = critic_loss(m.critic(m.critic_context(in, ctx), a0, &*tb, CriticMode::Language, in.route_frame), &*tb, gt);
+      l = critic_loss(m.critic(m.critic_context(in, ctx), a0, &*tb, CriticMode::Language), &*tb, gt);
     } else {
       l = stage1_loss(m.stage1(m.encode_context(in)), gt);
     }

@@ -97,10 +97,10 @@ struct CriticImpl : torch::nn::Module {
   // ModelConfig::speed_history > 0: the motion adaptor (4 -> state_hidden -> state_hidden -> d,
   // ReLU, last layer zero at init) whose output is added to the critic's speed state token.
   Mlp motion_adaptor{nullptr};
-  // ModelConfig::route_context > 0: the route context adaptor (A0 route, speed, K target points ->
-  // 2 state_hidden -> 2 state_hidden -> d, ReLU, last layer zero at init) whose output is added to
-  // every route refinement query's output.
-  Mlp route_context{nullptr};
+  // ModelConfig::polish_targets > 0: the polish adaptor, corrections of A1 in metres: the route
+  // MLP (80 + frame -> polish_hidden -> polish_hidden -> 40) and the speed MLP (40 + frame -> ...
+  // -> 20), ReLU, last layers zero at init.
+  Mlp polish_route{nullptr}, polish_speed{nullptr};
 };
 TORCH_MODULE(Critic);
 
@@ -110,14 +110,14 @@ struct FrameBatch {
   Tensor targets;  // [B, n_targets, 2] ego frame, metres
   Tensor speed;    // [B] m/s
   Tensor motion;   // [B, 4]: motion_features of each frame
-  Tensor route_frame;  // [B, 2K + 1]: route_frame_features of each frame (undefined when route_context = 0)
+  Tensor polish;   // [B, polish_frame_inputs]: polish_features of each frame (undefined without a polish adaptor)
 };
 // The first n target points of `pts` (nearest first) as x, y pairs into out[0 .. 2n): the last
 // point repeated where there are fewer, zeros when there are none.
 void put_targets(const std::vector<Vec2>& pts, int n, float* out);
-// What a route context adaptor reads of the frame (ModelConfig::route_context = K): the first K
-// target points times target_scale, then the speed times speed_scale; 2K + 1 values.
-std::vector<float> route_frame_features(const std::vector<Vec2>& targets, double speed, const ModelConfig& c);
+// What the polish adaptor reads of a frame (ModelConfig::polish_targets = K): the first K target
+// points times target_scale, the speed times speed_scale, then the frame's motion_features.
+std::vector<float> polish_features(const SensorFrame& f, const ModelConfig& c);
 // What a speed_history critic reads of the ego's motion: v - v(-0.25 s) and v(-0.25 s) - v(-0.5 s)
 // in m/s (0 where a past speed is unknown), then 1/0 for each difference being known.
 std::array<float, 4> motion_features(double speed, const std::array<double, 2>& past, const std::array<bool, 2>& known);
@@ -164,9 +164,7 @@ class CriticVLAImpl : public torch::nn::Module {
   // A0 from the context.
   PlanBatch stage1(const Tensor& ctx, bool with_lora = false);
   // Teacher-forced critic (language) or implicit critic; `text` ignored for Implicit.
-  // `route_frame` (FrameBatch::route_frame) is required when the config has a route_context.
-  CriticForward critic(const Tensor& ctx, const PlanBatch& a0, const TextBatch* text, CriticMode mode,
-                       const Tensor& route_frame = Tensor());
+  CriticForward critic(const Tensor& ctx, const PlanBatch& a0, const TextBatch* text, CriticMode mode);
 
   // Backbone over x [B, T, d] (before the final norm). With `cache`, x follows cache->len cached
   // positions and is appended to it. `mask`: additive, broadcastable to [B, H, T, cached + T].
@@ -181,10 +179,10 @@ class CriticVLAImpl : public torch::nn::Module {
   Tensor a0_tokens(const PlanBatch& a0);
   // Embedding of text ids at text positions [offset, offset + n).
   Tensor text_embed(const Tensor& ids, int64_t offset);
-  // A1 from the refinement queries' outputs [B, 30, d] (final norm applied); with route_context,
-  // the route rows first get the route context adaptor's output of (A0, route_frame); a route_frame
-  // of one row serves every row of a0.
-  PlanBatch refine_from(const Tensor& query_hidden, const PlanBatch& a0, const Tensor& route_frame = Tensor());
+  PlanBatch refine_from(const Tensor& query_hidden, const PlanBatch& a0);  // [B,30,d] hidden
+  // The polish adaptor (ModelConfig::polish_targets > 0): A1 + polish([A1, A0, frame]), with
+  // `frame` [B or 1, polish_frame_inputs] (FrameBatch::polish). Differentiable in the adaptor.
+  PlanBatch polish(const PlanBatch& a0, const PlanBatch& a1, const Tensor& frame);
 
   Stage1 s1{nullptr};
   Critic critic_{nullptr};
@@ -245,16 +243,17 @@ struct Engine::Impl {
   // at zero (outputs unchanged), its other layers drawn at torch's default seed. Error when the
   // model already has another value.
   Status set_speed_history(int n);
-  // Gives a loaded model's refinement the road ahead (ModelConfig::route_context = k, a Stage-2
-  // training option): every existing tensor copied, the new route context adaptor's last layer at
-  // zero (outputs unchanged), its other layers drawn at torch's default seed. Error when the model
-  // already has another value.
-  Status set_route_context(int k);
-  // One critic step on a single frame's context: A0 -> (critique, A1). `route_frame`: the frame's
-  // FrameBatch::route_frame, required when the config has a route_context.
+  // Gives a loaded model a polish adaptor reading k target points (ModelConfig::polish_targets,
+  // fitted by `train polish`): every existing tensor copied, the adaptor's last layer at zero
+  // (outputs unchanged), its other layers drawn at torch's default seed. Error when the model
+  // already has one reading another number.
+  Status set_polish_targets(int k);
+  // One critic step on a single frame's context: A0 -> (critique, A1). With a polish adaptor and
+  // EngineSettings::polish, A1 is polished before the merges; `polish_frame` is then required
+  // (the frame's FrameBatch::polish).
   PlanBatch critic_step(const Tensor& ctx, const PlanBatch& a0, const EngineSettings& s,
                         std::string* critique, bool* well_formed, int* steps, int* tokens,
-                        DecodeTrace* trace = nullptr, const Tensor& route_frame = Tensor());
+                        DecodeTrace* trace = nullptr, const Tensor& polish_frame = Tensor());
   // EngineSettings::expect_beams. A decision prefix of a critique: ids BOS .. the last token
   // before its first number (all the refinement reads with refine_reads = "decisions"), and its
   // log-probability under the critic: the sum over its decisions of log-softmax over the grammar's
@@ -270,7 +269,7 @@ struct Engine::Impl {
   std::vector<DecisionBeam> decision_beams(KVCache& cache, int64_t prefix_len, int beams, int max_text);
   // The refinement of A0 reading each beam's prefix, averaged with weights softmax(logp).
   PlanBatch expected_refinement(KVCache& cache, int64_t prefix_len, const PlanBatch& a0,
-                                const std::vector<DecisionBeam>& beams, const Tensor& route_frame);
+                                const std::vector<DecisionBeam>& beams);
   // The backbone over equal-length `rows` of text ids (BOS ..) after the critic prefix cached in
   // every row of `beams_cache` (batch >= rows), with the refinement queries after them when asked;
   // hidden states [rows, n, d]. The cache's len is not changed.

@@ -110,6 +110,16 @@ std::string OpenLoopReport::to_text() const {
   return s;
 }
 
+SensorFrame sensor_frame_of(const criticdrive::TrainSample& s) {
+  SensorFrame f;
+  f.step = s.step;
+  f.front = s.image;
+  f.speed = s.speed;
+  f.target_points = s.target_points;
+  f.past_speed = s.past_speed, f.past_speed_known = s.past_speed_known;
+  return f;
+}
+
 Result<OpenLoopReport> evaluate_open_loop(model::Engine& engine, const criticdrive::SampleSource& data,
                                           const std::vector<int64_t>& indices, bool critic,
                                           const model::EngineSettings& settings, const SampleSink& sink) {
@@ -133,12 +143,7 @@ Result<OpenLoopReport> evaluate_open_loop(model::Engine& engine, const criticdri
     for (int64_t i : indices) {
       if (Status st = data.read(i, &smp); !st) return Status::error(fmt::format("sample {}: {}", i, st.message()));
       routes.insert(smp.route_key);
-      SensorFrame f;
-      f.step = smp.step;
-      f.front = smp.image;
-      f.speed = smp.speed;
-      f.target_points = smp.target_points;
-      f.past_speed = smp.past_speed, f.past_speed_known = smp.past_speed_known;
+      const SensorFrame f = sensor_frame_of(smp);
       auto in = impl.frame_input(f);
       if (!in) return Status::error(fmt::format("sample {} ({}): {}", i, smp.route_key, in.message()));
       Tensor ctx = m.encode_context(*in);
@@ -161,7 +166,7 @@ Result<OpenLoopReport> evaluate_open_loop(model::Engine& engine, const criticdri
         std::string text;
         bool wf = false;
         int steps = 0, tokens = 0;
-        PlanBatch a1 = impl.critic_step(ctx, rough, s, &text, &wf, &steps, &tokens, nullptr, in->route_frame);
+        PlanBatch a1 = impl.critic_step(ctx, rough, s, &text, &wf, &steps, &tokens, nullptr, in->polish);
         v[2] = mean_l2(rough.route, gt.route), v[3] = mean_l2(rough.speed, gt.speed);
         v[4] = mean_l2(a1.route, gt.route), v[5] = mean_l2(a1.speed, gt.speed);
         if (sink) se.refined = model::plan_from(a1, 0), se.critique = text;
@@ -174,7 +179,7 @@ Result<OpenLoopReport> evaluate_open_loop(model::Engine& engine, const criticdri
                                              truth.message()));
           auto tb = model::make_text_batch({smp.critique}, engine.config());
           if (!tb) return Status::error(fmt::format("sample {} ({}): {}", i, smp.route_key, tb.message()));
-          PlanBatch ao = m.critic(ctx, rough, &*tb, model::CriticMode::Language, in->route_frame).refined;
+          PlanBatch ao = m.critic(ctx, rough, &*tb, model::CriticMode::Language).refined;
           v[8] = mean_l2(ao.route, gt.route), v[9] = mean_l2(ao.speed, gt.speed);
           if (sink) se.oracle = model::plan_from(ao, 0);
           if (auto gen = parse_critique(text)) {

@@ -76,6 +76,10 @@ struct SampleEval {
 };
 using SampleSink = std::function<void(const SampleEval&)>;
 
+// The sensor frame a sample stands for (image, speed, target points, past speeds), as the model
+// agent would hand it to the engine.
+SensorFrame sensor_frame_of(const criticdrive::TrainSample& s);
+
 // Evaluates `indices` of `data` (ascending). `settings`: decoding options of the critic step and
 // its mode: Implicit runs the implicit critic (no critique is generated or scored), any other
 // mode the language critic; noise is not applied. `sink`, when set, receives every sample's

@@ -203,21 +203,20 @@ Result<TheoremReport> analyze_theorem(model::Engine& engine, int64_t n_train,
     c10::InferenceMode guard;
     struct Contexts {
       torch::Tensor stage1, critic;  // what Stage-1 reads, what the critic reads
-      torch::Tensor route_frame;     // what a route_context refinement reads of the frame
+      torch::Tensor polish;          // what a polish adaptor reads of the frame
     };
     auto context = [&](const TheoremFrame& f) -> Result<Contexts> {
       auto in = impl.frame_input(f.input);
       if (!in) return Status::error(f.route_key + ": " + in.message());
       torch::Tensor c = m.encode_context(*in);
-      return Contexts{c, m.critic_context(*in, c), in->route_frame};
+      return Contexts{c, m.critic_context(*in, c), in->polish};
     };
     auto refine = [&](const Contexts& ctx, const Plan& a) {
       std::string text;
       bool wf = false;
       int steps = 0, tokens = 0;
       return model::plan_from(
-          impl.critic_step(ctx.critic, model::make_plan_batch({a}), s, &text, &wf, &steps, &tokens, nullptr,
-                           ctx.route_frame),
+          impl.critic_step(ctx.critic, model::make_plan_batch({a}), s, &text, &wf, &steps, &tokens, nullptr, ctx.polish),
           0);
     };
     for (int64_t i = 0; i < n_train; ++i) {

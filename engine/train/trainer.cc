@@ -100,7 +100,6 @@ nlohmann::json result_options(const TrainOptions& o) {
     if (!o.refine_reads.empty()) j["refine_reads"] = o.refine_reads;  // absent: the init's
     if (o.vision_lora_rank >= 0) j["vision_lora_rank"] = o.vision_lora_rank;  // absent: the init's
     if (o.speed_history >= 0) j["speed_history"] = o.speed_history;  // absent: the init's
-    if (o.route_context >= 0) j["route_context"] = o.route_context;  // absent: the init's
     if (!o.train_only.empty()) j["train_only"] = o.train_only;  // absent: the whole critic
   }
   return j;
@@ -153,7 +152,7 @@ Result<Batch> build_batch(const SampleSource& src, const std::vector<int64_t>& i
   Batch b;
   b.size = static_cast<int64_t>(idx.size());
   std::vector<Tensor> imgs;
-  std::vector<float> tp(static_cast<size_t>(b.size * c.n_targets * 2), 0.f), sp(static_cast<size_t>(b.size), 0.f), mo, rf;
+  std::vector<float> tp(static_cast<size_t>(b.size * c.n_targets * 2), 0.f), sp(static_cast<size_t>(b.size), 0.f), mo;
   std::vector<Plan> expert, rough;
   std::vector<std::string> texts;
   criticdrive::TrainSample s;
@@ -167,8 +166,6 @@ Result<Batch> build_batch(const SampleSource& src, const std::vector<int64_t>& i
     imgs.push_back(img);
     model::put_targets(s.target_points, c.n_targets, &tp[static_cast<size_t>(k * c.n_targets * 2)]);
     sp[static_cast<size_t>(k)] = static_cast<float>(s.speed);
-    if (c.route_context > 0)
-      for (float x : model::route_frame_features(s.target_points, s.speed, c)) rf.push_back(x);
     for (float x : model::motion_features(s.speed, s.past_speed, s.past_speed_known)) mo.push_back(x);
     expert.push_back(s.expert);
     rough.push_back(s.rough);
@@ -186,8 +183,6 @@ Result<Batch> build_batch(const SampleSource& src, const std::vector<int64_t>& i
   b.frame.targets = torch::from_blob(tp.data(), {b.size, c.n_targets, 2}, torch::kFloat).clone();
   b.frame.speed = torch::from_blob(sp.data(), {b.size}, torch::kFloat).clone();
   b.frame.motion = torch::from_blob(mo.data(), {b.size, 4}, torch::kFloat).clone();
-  if (c.route_context > 0)
-    b.frame.route_frame = torch::from_blob(rf.data(), {b.size, 2 * c.route_context + 1}, torch::kFloat).clone();
   b.expert = model::make_plan_batch(expert);
   b.rough = model::make_plan_batch(rough);
   if (with_text) {
@@ -271,14 +266,12 @@ class Loop {
       if (!o_.implicit_critic && o_.gen_critique_share > 0) {
         auto gen = generated_text(*b, ctx, epoch, draw0);
         if (!gen) return gen.status();
-        const Tensor& rf = b->frame.route_frame;
-        auto la = model::critic_loss(m.critic(ctx, b->rough, &b->text, CriticMode::Language, rf), &b->text, b->expert, w);
-        auto lb = model::critic_loss(m.critic(ctx, b->rough, &*gen, CriticMode::Language, rf), nullptr, b->expert, w);
+        auto la = model::critic_loss(m.critic(ctx, b->rough, &b->text, CriticMode::Language), &b->text, b->expert, w);
+        auto lb = model::critic_loss(m.critic(ctx, b->rough, &*gen, CriticMode::Language), nullptr, b->expert, w);
         l.lang = la.lang, l.route = lb.route, l.speed = lb.speed;
         l.total = w.lang * la.lang + w.route * lb.route + w.speed * lb.speed;
       } else {
-        l = model::critic_loss(m.critic(ctx, b->rough, text, o_.implicit_critic ? CriticMode::Implicit : CriticMode::Language,
-                                        b->frame.route_frame),
+        l = model::critic_loss(m.critic(ctx, b->rough, text, o_.implicit_critic ? CriticMode::Implicit : CriticMode::Language),
                                text, b->expert, w);
       }
     } else {
@@ -296,16 +289,16 @@ class Loop {
   // samples (a function of seed, epoch and draw position only), the annotator's for the rest.
   Result<TextBatch> generated_text(const Batch& b, const Tensor& ctx, int epoch, int64_t draw0) {
     std::vector<std::string> texts = b.critiques;
-    model::EngineSettings gs;  // greedy, constrained: as the agents decode
+    model::EngineSettings gs;  // greedy, constrained: as the agents decode; the critique is all it needs
+    gs.polish = false;
     for (int64_t k = 0; k < b.size; ++k) {
       const uint64_t h = augment_seed(o_.seed ^ 0x6a09e667f3bcc909ULL, epoch, draw0 + k);
       if (static_cast<double>(h >> 11) * 0x1.0p-53 >= o_.gen_critique_share) continue;
       std::string text;
       bool wf = false;
       int steps = 0, tokens = 0;
-      const Tensor rf = b.frame.route_frame.defined() ? b.frame.route_frame.narrow(0, k, 1) : Tensor();
       engine_.impl().critic_step(ctx.narrow(0, k, 1).detach(), model::make_plan_batch({model::plan_from(b.rough, k)}), gs, &text,
-                                 &wf, &steps, &tokens, nullptr, rf);
+                                 &wf, &steps, &tokens);
       texts[static_cast<size_t>(k)] = std::move(text);
     }
     return model::make_text_batch(texts, config());
@@ -328,8 +321,7 @@ class Loop {
       if (stage2()) {
         ctx = m.critic_context(b->frame, ctx);
         const model::TextBatch* text = o_.implicit_critic ? nullptr : &b->text;
-        auto out = m.critic(ctx, b->rough, text, o_.implicit_critic ? CriticMode::Implicit : CriticMode::Language,
-                            b->frame.route_frame);
+        auto out = m.critic(ctx, b->rough, text, o_.implicit_critic ? CriticMode::Implicit : CriticMode::Language);
         auto l = model::critic_loss(out, text, b->expert, w);
         loss += l.total.item<double>() * bs;
         route += l2_sum(out.refined.route, b->expert.route);
@@ -518,9 +510,6 @@ Status check_options(const TrainOptions& o) {
   if (o.speed_history >= 0 && o.stage != Stage::Stage2) return Status::error("--speed-history needs stage2");
   if (o.speed_history > 0 && o.speed_history != 2)
     return Status::error(fmt::format("--speed-history: expected 0 or 2, got {}", o.speed_history));
-  if (o.route_context >= 0 && o.stage != Stage::Stage2) return Status::error("--route-context needs stage2");
-  if (o.route_context > model::kMaxRouteContext)
-    return Status::error(fmt::format("--route-context: expected 0..{}, got {}", model::kMaxRouteContext, o.route_context));
   if (!o.train_only.empty() && o.stage != Stage::Stage2) return Status::error("--train-only needs stage2");
   if (o.stage == Stage::Stage2 && o.init.empty()) return Status::error("stage2: --init STAGE1_CKPT is required");
   if (o.stage == Stage::Stage2 && !o.config.empty())
@@ -602,9 +591,6 @@ Result<TrainSummary> run_training(const TrainOptions& o, const SampleSource& dat
     if (made && o.speed_history >= 0)
       if (Status st = made->impl().set_speed_history(o.speed_history); !st)
         return Status::error("--speed-history: " + st.message());
-    if (made && o.route_context >= 0)
-      if (Status st = made->impl().set_route_context(o.route_context); !st)
-        return Status::error("--route-context: " + st.message());
   }
   if (!made) return Status::error((o.stage == Stage::Stage2 ? "--init: " : "") + made.message());
   if (!o.train_only.empty())

@@ -84,10 +84,6 @@ struct TrainOptions {
   // Stage-2: ModelConfig::speed_history of the trained critic (-1 keeps the --init checkpoint's;
   // 2: it also reads the ego's speed 0.25 s and 0.5 s ago).
   int speed_history = -1;
-  // Stage-2: ModelConfig::route_context of the trained critic (-1 keeps the --init checkpoint's;
-  // K > 0: the route refinement also reads A0's route, the speed and the first K target points
-  // through the route context adaptor).
-  int route_context = -1;
   // Stage-2: train only the critic parameters whose names (CriticImpl::named_parameters, e.g.
   // "motion_adaptor.layers.0.weight") start with one of these prefixes; the rest of the critic
   // stays as --init has it, like Stage-1. Empty (default): the whole critic. Why: a new part (the

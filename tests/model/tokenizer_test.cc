@@ -297,6 +297,12 @@ TEST(EngineSettings, FromMap) {
   auto bad_route = EngineSettings::from_map({{"route_merge", "sideways"}});
   ASSERT_FALSE(bad_route);
   EXPECT_NE(bad_route.message().find("route_merge=sideways: expected refined, flagged or input"), std::string::npos);
+  EXPECT_TRUE(EngineSettings{}.polish);
+  EXPECT_FALSE(EngineSettings::from_map({{"polish", "off"}})->polish);
+  EXPECT_TRUE(EngineSettings::from_map({{"polish", "on"}})->polish);
+  auto bad_polish = EngineSettings::from_map({{"polish", "maybe"}});
+  ASSERT_FALSE(bad_polish);
+  EXPECT_EQ(bad_polish.message(), "setting polish=maybe: expected on or off");
   // An implicit critic writes no critique to read the direction risk from.
   EngineSettings implicit_flagged;
   implicit_flagged.mode = CriticMode::Implicit;

@@ -815,45 +815,58 @@ TEST(Model, SpeedHistoryStartsUnchangedAndMovesOnlyTheCriticsSpeedToken) {
   std::remove(path.c_str());
 }
 
-TEST(Model, RouteFrameFeaturesAreTheScaledTargetsThenTheSpeed) {
+TEST(Model, PolishFeaturesAreTheScaledTargetsTheSpeedAndTheMotion) {
   ModelConfig c = small_config();
-  c.route_context = 3;
-  auto f = route_frame_features({Vec2(5, 1), Vec2(15, -2)}, 8.0, c);
-  ASSERT_EQ(f.size(), 7u);
+  c.polish_targets = 3;
+  SensorFrame f;
+  f.target_points = {Vec2(5, 1), Vec2(15, -2)};
+  f.speed = 8.0;
+  f.past_speed = {7.0, 6.5};
+  f.past_speed_known = {true, true};
+  auto v = polish_features(f, c);
+  ASSERT_EQ(v.size(), static_cast<size_t>(polish_frame_inputs(c)));
+  ASSERT_EQ(v.size(), 11u);
   const float ts = static_cast<float>(c.target_scale);
-  EXPECT_FLOAT_EQ(f[0], 5 * ts);
-  EXPECT_FLOAT_EQ(f[1], 1 * ts);
-  EXPECT_FLOAT_EQ(f[2], 15 * ts);
-  EXPECT_FLOAT_EQ(f[3], -2 * ts);
-  EXPECT_FLOAT_EQ(f[4], 15 * ts);  // fewer points than read: the last one repeated
-  EXPECT_FLOAT_EQ(f[5], -2 * ts);
-  EXPECT_FLOAT_EQ(f[6], static_cast<float>(8.0 * c.speed_scale));
-  f = route_frame_features({}, 0.0, c);  // none at all: zeros
-  for (float x : f) EXPECT_EQ(x, 0.f);
+  EXPECT_FLOAT_EQ(v[0], 5 * ts);
+  EXPECT_FLOAT_EQ(v[1], 1 * ts);
+  EXPECT_FLOAT_EQ(v[2], 15 * ts);
+  EXPECT_FLOAT_EQ(v[3], -2 * ts);
+  EXPECT_FLOAT_EQ(v[4], 15 * ts);  // fewer points than read: the last one repeated
+  EXPECT_FLOAT_EQ(v[5], -2 * ts);
+  EXPECT_FLOAT_EQ(v[6], static_cast<float>(8.0 * c.speed_scale));
+  EXPECT_FLOAT_EQ(v[7], 1.0f);  // motion_features: v - v(-0.25 s), v(-0.25 s) - v(-0.5 s), known flags
+  EXPECT_FLOAT_EQ(v[8], 0.5f);
+  EXPECT_EQ(v[9], 1.f);
+  EXPECT_EQ(v[10], 1.f);
+  f.target_points.clear();
+  f.past_speed_known = {false, false};
+  v = polish_features(f, c);  // none at all: zeros, the speed alone
+  for (size_t i = 0; i < v.size(); ++i) EXPECT_EQ(v[i], i == 6 ? static_cast<float>(8.0 * c.speed_scale) : 0.f) << i;
 }
 
-// ModelConfig::route_context: grown from a trained model the route refinement is unchanged (the
-// adaptor's last layer is zero); with weights there the refined route moves with the far target
-// points while the critique, the refined speed and Stage-1 do not; the checkpoint keeps it; a
-// model without it is another architecture; the config bounds hold on each side.
-TEST(Model, RouteContextStartsUnchangedAndMovesOnlyTheRefinedRoute) {
+// ModelConfig::polish_targets: grown from a trained model a critic step is unchanged (the
+// adaptor's last layer is zero); with weights there the refined route and speed move, with the far
+// target points too, while the critique and Stage-1 do not; agent.polish=off is the step without
+// it; the checkpoint keeps it; a model without it is another architecture; the bounds hold.
+TEST(Model, PolishStartsUnchangedAndMovesOnlyTheRefinedPlan) {
   auto e = Engine::create(small_config(), 3);
   ASSERT_TRUE(e);
   randomize_lora(*e);
   randomize_delta_adaptors(*e);
   SensorFrame f = make_frame(9), bend = make_frame(9);
   f.target_points = {Vec2(5, 0), Vec2(15, 0), Vec2(30, 0), Vec2(50, 0)};
-  bend.target_points = {Vec2(5, 0), Vec2(15, 0), Vec2(29, 6), Vec2(45, 20)};  // same first two
+  bend.target_points = {Vec2(5, 0), Vec2(15, 0), Vec2(29, 6), Vec2(45, 20)};  // the same first two
   auto before = e->infer(bend, EngineSettings{});
   ASSERT_TRUE(before) << before.message();
   const ParameterCounts counts = e->parameter_counts();
-  ASSERT_TRUE(e->impl().set_route_context(4));
-  EXPECT_EQ(e->config().route_context, 4);
-  const int64_t h = 2 * small_config().state_hidden, d = small_config().d_model, n_in = 40 + 8 + 1;
-  EXPECT_EQ(e->parameter_counts().critic - counts.critic, (n_in * h + h) + (h * h + h) + (h * d + d));
+  ASSERT_TRUE(e->impl().set_polish_targets(4));
+  EXPECT_EQ(e->config().polish_targets, 4);
+  const int64_t h = 2 * small_config().state_hidden, nf = 8 + 5;
+  auto mlp = [h](int64_t in, int64_t out) { return (in * h + h) + (h * h + h) + (h * out + out); };
+  EXPECT_EQ(e->parameter_counts().critic - counts.critic, mlp(80 + nf, 40) + mlp(40 + nf, 20));
   EXPECT_EQ(e->parameter_counts().stage1, counts.stage1);
-  ASSERT_TRUE(e->impl().set_route_context(4));  // the same: nothing to do
-  EXPECT_EQ(e->impl().set_route_context(2).message(), "the refinement already reads a route context of 4 target points");
+  ASSERT_TRUE(e->impl().set_polish_targets(4));  // the same: nothing to do
+  EXPECT_EQ(e->impl().set_polish_targets(2).message(), "the model already has a polish adaptor reading 4 target points");
   auto after = e->infer(bend, EngineSettings{});
   ASSERT_TRUE(after);
   EXPECT_TRUE(plans_equal(before->refined[0], after->refined[0]));
@@ -862,53 +875,62 @@ TEST(Model, RouteContextStartsUnchangedAndMovesOnlyTheRefinedRoute) {
   auto& m = *e->impl().model;
   {
     torch::NoGradGuard ng;
-    for (auto& p : m.critic_->route_context->parameters()) p.normal_(0.0, 0.3);
+    for (auto* mlp : {&m.critic_->polish_route, &m.critic_->polish_speed})
+      for (auto& p : (*mlp)->parameters()) p.normal_(0.0, 0.3);
   }
   auto moved = e->infer(bend, EngineSettings{}), straight = e->infer(f, EngineSettings{});
   ASSERT_TRUE(moved && straight);
   EXPECT_TRUE(plans_equal(before->rough, moved->rough));    // Stage-1 does not read it
   EXPECT_TRUE(plans_equal(moved->rough, straight->rough));  // nor the far targets
-  EXPECT_EQ(moved->critique(), before->critique());         // the critique comes before it
-  for (int i = 0; i < kSpeedPoints; ++i) EXPECT_EQ(moved->refined[0].speed[i], before->refined[0].speed[i]);
-  double route_moved = 0, far_moved = 0;
+  EXPECT_EQ(moved->critique(), before->critique());         // it comes after the critique
+  double route_moved = 0, speed_moved = 0, far_moved = 0;
   for (int i = 0; i < kRoutePoints; ++i) {
     route_moved = std::max(route_moved, (moved->refined[0].route[i] - before->refined[0].route[i]).norm());
     far_moved = std::max(far_moved, (moved->refined[0].route[i] - straight->refined[0].route[i]).norm());
   }
+  for (int i = 0; i < kSpeedPoints; ++i)
+    speed_moved = std::max(speed_moved, (moved->refined[0].speed[i] - before->refined[0].speed[i]).norm());
   EXPECT_GT(route_moved, 0.0);
-  EXPECT_GT(far_moved, 0.0);  // the 30 and 50 m targets reach the refined route
-  // Batched training path and the engine agree, and the refinement refuses to run without them.
+  EXPECT_GT(speed_moved, 0.0);
+  EXPECT_GT(far_moved, 0.0);  // the 30 and 50 m targets reach the plan
+  EngineSettings off;
+  off.polish = false;
+  auto unpolished = e->infer(bend, off);
+  ASSERT_TRUE(unpolished);
+  EXPECT_TRUE(plans_equal(unpolished->refined[0], before->refined[0]));
+  // The step polishes what it refined: polish(A0, unpolished A1) is the polished A1.
   auto in = e->impl().frame_input(bend);
   ASSERT_TRUE(in);
-  ASSERT_TRUE(in->route_frame.defined());
-  EXPECT_EQ(in->route_frame.size(1), 9);
+  ASSERT_TRUE(in->polish.defined());
+  EXPECT_EQ(in->polish.size(1), polish_frame_inputs(e->config()));
+  PlanBatch a0 = make_plan_batch({before->rough});
+  PlanBatch p = m.polish(a0, make_plan_batch({unpolished->refined[0]}), in->polish);
+  EXPECT_LT(max_abs_diff(plan_from(p, 0), moved->refined[0]), 1e-5);
   Tensor ctx = m.critic_context(*in, m.encode_context(*in));
-  PlanBatch a0 = m.stage1(m.encode_context(*in));
-  auto tb = make_text_batch({moved->critique()}, e->config());
-  ASSERT_TRUE(tb);
-  auto tf = m.critic(ctx, a0, &*tb, CriticMode::Language, in->route_frame);
-  EXPECT_LT(max_abs_diff(plan_from(tf.refined, 0), moved->refined[0]), 1e-4);
-  EXPECT_THROW(m.critic(ctx, a0, &*tb, CriticMode::Language), std::exception);
+  std::string text;
+  bool wf = false;
+  int steps = 0, tokens = 0;
+  EXPECT_THROW(e->impl().critic_step(ctx, a0, EngineSettings{}, &text, &wf, &steps, &tokens), std::exception);
 
-  std::string path = tmp_path("routectx");
+  std::string path = tmp_path("polish");
   ASSERT_TRUE(e->save(path, {}));
   auto l2 = Engine::load(path);
   ASSERT_TRUE(l2) << l2.message();
-  EXPECT_EQ(l2->config().route_context, 4);
+  EXPECT_EQ(l2->config().polish_targets, 4);
   auto again = l2->infer(bend, EngineSettings{});
   ASSERT_TRUE(again);
   EXPECT_TRUE(plans_equal(moved->refined[0], again->refined[0]));
   ModelConfig plain = small_config();
   auto r = Engine::load(path, &plain);
   ASSERT_FALSE(r);
-  EXPECT_NE(r.message().find("route_context 4 vs 0"), std::string::npos) << r.message();
-  EXPECT_FALSE(small_config().to_json().contains("route_context"));  // the paper's layout
+  EXPECT_NE(r.message().find("polish_targets 4 vs 0"), std::string::npos) << r.message();
+  EXPECT_FALSE(small_config().to_json().contains("polish_targets"));  // the paper's layout
   ModelConfig bad = small_config();
-  bad.route_context = kMaxRouteContext + 1;
-  EXPECT_EQ(bad.finalize().message(), "model config: route_context must be in 0..4 (target points)");
-  bad.route_context = -1;
+  bad.polish_targets = kMaxPolishTargets + 1;
+  EXPECT_EQ(bad.finalize().message(), "model config: polish_targets must be in 0..4");
+  bad.polish_targets = -1;
   EXPECT_FALSE(bad.finalize());
-  bad.route_context = 1;
+  bad.polish_targets = 1;
   EXPECT_TRUE(bad.finalize());
   std::remove(path.c_str());
 }

@@ -205,20 +205,48 @@ TEST(TrainCli, Stage1TrainsResumesAndEvalPrintsAllSections) {
   EXPECT_EQ(bad_only.err.rfind("criticvla: --train-only 'moton': no critic parameter's name starts with it", 0), 0u)
       << bad_only.err;
   EXPECT_EQ(std::count(bad_only.err.begin(), bad_only.err.end(), '\n'), 1) << bad_only.err;
-  // --route-context 4: the route refinement reads the road ahead; driven by the agent, evaluated
-  // open loop (the samples' target points), a bad value refused at the command line.
-  CliRun rc = run_cli("train stage2 --data synthetic:36 --init " + dir + "/s2d/last.ckpt --out " + dir +
-                      "/s2r --epochs 1 --batch 8 --mix base --route-context 4 --train-only route_context,route_delta");
-  ASSERT_EQ(rc.code, 0) << rc.err;
-  CliRun dr = run_cli("route run --suite smoke --route 0 --agent criticvla --seed 1 --set agent.model=" + dir +
-                      "/s2r/last.ckpt --set agent.plan_every=4 --set sim.max_ticks=40 --json");
-  EXPECT_EQ(dr.code, 0) << dr.err;
-  CliRun erc = run_cli("eval open-loop --data synthetic:36 --model " + dir + "/s2r/last.ckpt --expect-beams 2 --json");
-  EXPECT_EQ(erc.code, 0) << erc.err;
-  CliRun bad_rc = run_cli("train stage2 --data synthetic:36 --init " + dir + "/last.ckpt --out " + dir +
-                          "/s2x --route-context 5");
-  EXPECT_EQ(bad_rc.code, 2);
-  EXPECT_EQ(bad_rc.err, "criticvla: --route-context: expected 0..4, got 5\n");
+  // train polish: the Stage-2 checkpoint gets a polish adaptor fitted on its own critic steps; it
+  // drives, evaluates (and agent.polish=off switches it off); bad input is refused in one line and
+  // nothing is written over.
+  CliRun po = run_cli("train polish --data synthetic:36 --init " + dir + "/s2d/last.ckpt --out " + dir +
+                      "/pol --fit-samples 24 --val-samples 12 --epochs 2 --batch 8");
+  ASSERT_EQ(po.code, 0) << po.err;
+  EXPECT_NE(po.out.find("polish epoch 2/2"), std::string::npos) << po.out;
+  {
+    std::ifstream f(dir + "/pol/last.ckpt");
+    std::string magic, header;
+    std::getline(f, magic);
+    std::getline(f, header);
+    auto h = nlohmann::json::parse(header);
+    EXPECT_EQ(h["config"]["polish_targets"], 4) << header.substr(0, 400);
+    EXPECT_EQ(h["manifest"]["polish"]["fit_samples"], 24);
+    EXPECT_TRUE(h["metrics"].contains("polish_val"));
+  }
+  EXPECT_TRUE(fs::exists(dir + "/pol/polish_log.json"));
+  for (const char* polish : {"on", "off"}) {
+    CliRun dp = run_cli("route run --suite smoke --route 0 --agent criticvla --seed 1 --set agent.model=" + dir +
+                        "/pol/last.ckpt --set agent.plan_every=4 --set sim.max_ticks=40 --set agent.polish=" + polish);
+    EXPECT_EQ(dp.code, 0) << polish << ": " << dp.err;
+  }
+  CliRun ep = run_cli("eval open-loop --data synthetic:36 --model " + dir + "/pol/last.ckpt --json");
+  EXPECT_EQ(ep.code, 0) << ep.err;
+  CliRun again = run_cli("train polish --data synthetic:36 --init " + dir + "/s2d/last.ckpt --out " + dir + "/pol");
+  EXPECT_EQ(again.code, 2);
+  EXPECT_EQ(again.err, "criticvla: --out " + dir + "/pol: already holds a checkpoint (last.ckpt); choose another folder\n");
+  CliRun twice = run_cli("train polish --data synthetic:36 --init " + dir + "/pol/last.ckpt --out " + dir + "/pol2");
+  EXPECT_EQ(twice.code, 2);
+  EXPECT_EQ(twice.err, "criticvla: --init " + dir + "/pol/last.ckpt: already has a polish adaptor (polish_targets 4)\n");
+  CliRun s1p = run_cli("train polish --data synthetic:36 --init " + dir + "/last.ckpt --out " + dir + "/pol3");
+  EXPECT_EQ(s1p.code, 2);
+  EXPECT_NE(s1p.err.find("a polish adaptor needs a Stage-2 checkpoint, this one is stage stage1"), std::string::npos)
+      << s1p.err;
+  EXPECT_EQ(run_cli("train polish --data synthetic:36 --init " + dir + "/s2d/last.ckpt --out " + dir +
+                    "/pol3 --targets 5").code,
+            2);
+  CliRun bad_polish = run_cli("route run --suite smoke --route 0 --agent criticvla --set agent.model=" + dir +
+                              "/pol/last.ckpt --set sim.max_ticks=20 --set agent.polish=maybe");
+  EXPECT_EQ(bad_polish.code, 2);
+  EXPECT_NE(bad_polish.err.find("polish=maybe: expected on or off"), std::string::npos) << bad_polish.err;
   CliRun bad_beta = run_cli("train stage2 --data synthetic:36 --init " + dir + "/last.ckpt --out " + dir +
                             "/s2x --smooth-l1-beta 0");
   EXPECT_EQ(bad_beta.code, 2);

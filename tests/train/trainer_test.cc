@@ -471,61 +471,6 @@ TEST(Trainer, TrainOnlyMovesTheNamedCriticPartsAndNothingElse) {
   for (const auto& d : dirs) fs::remove_all(d);
 }
 
-// --route-context 4 --train-only route_context,route_delta: a trained critic's route refinement
-// learns to read the road ahead while every other critic weight (so its critique and its refined
-// speed) stays bitwise the --init checkpoint's; the value is in the config and the manifest; the
-// option needs stage2 and a value in 0..4.
-TEST(Trainer, RouteContextTrainsTheRouteRefinementAndNothingElse) {
-  MemorySampleSource src(samples(24, 6, true));
-  std::optional<model::Engine> first;
-  model::CheckpointMeta meta;
-  std::vector<std::string> dirs;
-  train_grown_critic(src, "rc_base", [](TrainOptions&) {}, &first, &meta, &dirs);
-  ASSERT_TRUE(first);
-  TrainOptions o = base_options(Stage::Stage2, fresh_dir("rc_s2"));
-  dirs.push_back(o.out_dir);
-  o.init = dirs[1] + "/last.ckpt";
-  o.epochs = 1;
-  o.epoch_samples = 48;
-  o.val_fraction = 0.0;
-  o.route_context = 4;
-  o.train_only = {"route_context", "route_delta"};
-  auto r = run_training(o, src, {{"path", "memory"}}, nullptr);
-  ASSERT_TRUE(r) << r.message();
-  auto e = model::Engine::load(o.out_dir + "/last.ckpt", nullptr, &meta);
-  ASSERT_TRUE(e) << e.message();
-  EXPECT_EQ(e->config().route_context, 4);
-  EXPECT_EQ(meta.manifest["train_options"]["route_context"], 4);
-  auto before = first->impl().model->critic_->named_parameters(true);
-  int compared = 0;
-  for (const auto& p : e->impl().model->critic_->named_parameters(true)) {
-    if (p.key().rfind("route_context", 0) == 0 || p.key().rfind("route_delta", 0) == 0) continue;
-    ASSERT_TRUE(before.contains(p.key())) << p.key();
-    EXPECT_TRUE(torch::equal(p.value(), before[p.key()])) << p.key();
-    ++compared;
-  }
-  EXPECT_GT(compared, 10);
-  EXPECT_GT(e->impl().model->critic_->route_context->layers.back()->weight.abs().sum().item<double>(), 0.0);
-  EXPECT_FALSE(torch::equal(e->impl().model->critic_->route_delta->layers.back()->weight,
-                            before["route_delta.l2.weight"]));
-  for (const auto& p : first->impl().model->s1->named_parameters(true))
-    EXPECT_TRUE(torch::equal(p.value(), e->impl().model->s1->named_parameters(true)[p.key()])) << p.key();
-
-  TrainOptions bad = base_options(Stage::Stage1, fresh_dir("rc_bad"));
-  dirs.push_back(bad.out_dir);
-  bad.route_context = 4;
-  auto rb = run_training(bad, src, {{"path", "memory"}}, nullptr);
-  ASSERT_FALSE(rb);
-  EXPECT_EQ(rb.message(), "--route-context needs stage2");
-  TrainOptions bad2 = o;
-  bad2.out_dir = bad.out_dir;
-  bad2.route_context = 5;
-  auto rb2 = run_training(bad2, src, {{"path", "memory"}}, nullptr);
-  ASSERT_FALSE(rb2);
-  EXPECT_EQ(rb2.message(), "--route-context: expected 0..4, got 5");
-  for (const auto& d : dirs) fs::remove_all(d);
-}
-
 // Interrupted after epoch 1 of 3 and resumed == 3 epochs in one go: every tensor bitwise, the log.
 TEST(Trainer, ResumeEqualsUninterrupted) {
   MemorySampleSource src(samples(30, 6, true));
