@@ -66,7 +66,7 @@ void run_polish(const PolishCli& o) {
                            {"fit_samples", rep->fit_samples}, {"fit_split", fit_split},
                            {"val_samples", rep->val_samples}, {"val_split", val_split}};
   meta.manifest["polish"] = polish;
-  if (!rep->val.empty()) meta.metrics["polish_val"] = rep->val.back().to_json();
+  if (!rep->val.empty()) meta.metrics["polish_val"] = rep->val_final.to_json();
   const std::string ckpt = o.out + "/last.ckpt";
   if (Status st = engine->save(ckpt, meta); !st) return fail(kExitFailed, st.message());
   std::cout << fmt::format("polish: {} fit samples ({:.0f} s of critic steps), {} epochs in {:.0f} s -> {} (log {})\n",
@@ -94,6 +94,9 @@ void add_train_polish_command(CLI::App& train) {
   c->add_option("--batch", o->opt.batch, "Rows per Adam step (default 200)")->check(CLI::Range(1, 1 << 20));
   c->add_option("--lr", o->opt.lr, "Adam learning rate (default 1e-3)")->check(CLI::Range(1e-9, 1.0));
   c->add_option("--seed", o->opt.seed, "Seed of the adaptor's row order (default 1)");
+  c->add_option("--speed-share", o->opt.speed_share,
+                "Share of the fitted speed correction the adaptor applies, 0..1 (default 1; the route part is whole)")
+      ->check(CLI::Range(0.0, 1.0));
   c->callback([o] { run_polish(*o); });
 }
 

@@ -300,9 +300,11 @@ Result<EngineSettings> EngineSettings::from_map(const std::map<std::string, std:
         if (used != v.size() || s.expect_beams < 0 || s.expect_beams > kMaxExpectBeams)
           return bad(k, v, fmt::format("an integer in 0..{}", kMaxExpectBeams));
       } else if (k == "polish") {
-        if (v == "on" || v == "true" || v == "1") s.polish = true;
-        else if (v == "off" || v == "false" || v == "0") s.polish = false;
-        else return bad(k, v, "on or off");
+        if (v == "on") s.polish = PolishMode::On;
+        else if (v == "off") s.polish = PolishMode::Off;
+        else if (v == "route") s.polish = PolishMode::Route;
+        else if (v == "speed") s.polish = PolishMode::Speed;
+        else return bad(k, v, "on, off, route or speed");
       } else if (k == "max_text") {
         s.max_text_tokens = std::stoi(v, &used);
         if (used != v.size() || s.max_text_tokens < 1) return bad(k, v, "a positive integer");

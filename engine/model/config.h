@@ -120,6 +120,7 @@ inline int polish_hidden(const ModelConfig& c) { return 2 * c.state_hidden; }
 enum class CriticMode { None, Language, Implicit };
 enum class SpeedMerge { Refined, Slower, Input };
 enum class RouteMerge { Refined, Flagged, Input };
+enum class PolishMode { On, Off, Route, Speed };
 
 // EngineSettings::expect_beams' upper bound: above the 192 decision prefixes the critique
 // template has (2^6 risks x 3 longitudinal actions), so the whole distribution can be taken.
@@ -167,14 +168,15 @@ struct EngineSettings {
   // greedy refinement. Why: under an L2 loss the best single plan for an uncertain decision is the
   // mean of the plans for its outcomes, and a wrong hard "reduce speed" moves a good plan far.
   int expect_beams = 0;
-  // Whether a critic step ends with the model's polish adaptor (agent.polish=on|off; a model
-  // without one, ModelConfig::polish_targets = 0, has nothing to apply). Off: the ablation.
-  bool polish = true;
+  // Whether a critic step ends with the model's polish adaptor (agent.polish; a model without one,
+  // ModelConfig::polish_targets = 0, has nothing to apply): on (both parts), off, or only its route
+  // or only its speed part (the ablations).
+  PolishMode polish = PolishMode::On;
 
   // From agent/campaign settings: mode=stage1|critic|implicit, steps=K (0: Stage-1 only), noise=SIGMA,
   // noise_seed=N, decode=constrained|free, kv_cache=true|false, max_text=N, gate=off|risk,
   // risk_margin=M, action_margin=M, speed_merge=refined|slower|input, route_merge=refined|flagged|input, expect_beams=K,
-  // polish=on|off.
+  // polish=on|off|route|speed.
   // Unknown keys are left alone (the agent has its own); bad values -> one-line error.
   static Result<EngineSettings> from_map(const std::map<std::string, std::string>& kv);
   // The combinations a model cannot run, as a one-line error: expect_beams with a refinement that

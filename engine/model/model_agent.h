@@ -35,8 +35,9 @@
 //   expect_beams K: A1 = the probability-weighted mean of the refinements of the K most probable
 //               decision prefixes (EngineSettings::expect_beams; default 0: the greedy critique's;
 //               needs a model with refine_reads = decisions)
-//   polish      on | off: end each critic step with the model's polish adaptor, when it has one
-//               (ModelConfig::polish_targets; EngineSettings::polish; default on)
+//   polish      on | off | route | speed: end each critic step with the model's polish adaptor,
+//               when it has one, or only its route or speed part (ModelConfig::polish_targets;
+//               EngineSettings::polish; default on)
 //   standing_history dataset | known: for a critic that reads the ego's past speeds
 //               (speed_history) or a polish adaptor, whether a past tick after more than kStillGrace s of standing is
 //               unknown, as the dataset has it (default), or known

@@ -384,6 +384,14 @@ PlanBatch CriticVLAImpl::polish(const PlanBatch& a0, const PlanBatch& a1, const 
   return {a1.route + route.view({B, kRoutePoints, 2}), a1.speed + speed.view({B, kSpeedPoints, 2})};
 }
 
+PlanBatch CriticVLAImpl::polish_as(PolishMode mode, const PlanBatch& a0, const PlanBatch& a1, const Tensor& frame) {
+  if (mode == PolishMode::Off || cfg_.polish_targets == 0) return a1;
+  PlanBatch p = polish(a0, a1, frame);
+  if (mode == PolishMode::Route) p.speed = a1.speed;
+  if (mode == PolishMode::Speed) p.route = a1.route;
+  return p;
+}
+
 Tensor CriticVLAImpl::critic_prefix(const Tensor& ctx, const PlanBatch& a0, CriticMode mode) {
   const int prompt_id = mode == CriticMode::Implicit ? Tokenizer::kImplicitPrompt : Tokenizer::kCriticPrompt;
   Tensor prompt = critic_->tok_emb.narrow(0, prompt_id, 1).unsqueeze(0).expand({ctx.size(0), 1, cfg_.d_model});
@@ -733,10 +741,10 @@ PlanBatch Engine::Impl::critic_step(const Tensor& ctx, const PlanBatch& a0, cons
   const auto& w = merged_weights();
   Tensor queries = m.critic_->refine_queries.unsqueeze(0);
   std::string text;  // the generated critique (empty in implicit mode)
-  const bool polish = s.polish && cfg.polish_targets > 0;
+  const bool polish = s.polish != PolishMode::Off && cfg.polish_targets > 0;
   TORCH_CHECK(!polish || polish_frame.defined(), "critic step: the polish adaptor needs the frame's polish features");
   auto finish = [&](PlanBatch a1) {
-    if (polish) a1 = m.polish(a0, a1, polish_frame);
+    if (polish) a1 = m.polish_as(s.polish, a0, a1, polish_frame);
     if (s.speed_merge == SpeedMerge::Slower) a1 = keep_slower_speed(a0, std::move(a1));
     if (s.speed_merge == SpeedMerge::Input) a1.speed = a0.speed.clone();
     if (s.route_merge == RouteMerge::Input || (s.route_merge == RouteMerge::Flagged && !critique_flags_direction(text)))

@@ -183,6 +183,9 @@ class CriticVLAImpl : public torch::nn::Module {
   // The polish adaptor (ModelConfig::polish_targets > 0): A1 + polish([A1, A0, frame]), with
   // `frame` [B or 1, polish_frame_inputs] (FrameBatch::polish). Differentiable in the adaptor.
   PlanBatch polish(const PlanBatch& a0, const PlanBatch& a1, const Tensor& frame);
+  // What a critic step hands on under EngineSettings::polish: a1 itself (Off, or no adaptor), the
+  // polished plan (On), or a1 with only its route or only its speed points polished.
+  PlanBatch polish_as(PolishMode mode, const PlanBatch& a0, const PlanBatch& a1, const Tensor& frame);
 
   Stage1 s1{nullptr};
   Critic critic_{nullptr};

@@ -180,6 +180,7 @@ Result<OpenLoopReport> evaluate_open_loop(model::Engine& engine, const criticdri
           auto tb = model::make_text_batch({smp.critique}, engine.config());
           if (!tb) return Status::error(fmt::format("sample {} ({}): {}", i, smp.route_key, tb.message()));
           PlanBatch ao = m.critic(ctx, rough, &*tb, model::CriticMode::Language).refined;
+          ao = m.polish_as(s.polish, rough, ao, in->polish);  // as the step does
           v[8] = mean_l2(ao.route, gt.route), v[9] = mean_l2(ao.speed, gt.speed);
           if (sink) se.oracle = model::plan_from(ao, 0);
           if (auto gen = parse_critique(text)) {

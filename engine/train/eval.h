@@ -8,7 +8,8 @@
 //            from the sample's A0 vs A*;
 //   oracle   (language critic only) the refinement reading the annotator's critique instead of
 //            its own (teacher-forced, as in training) vs A*: what a perfect critique would give,
-//            so refined - oracle is the cost of the critic's own mistakes;
+//            so refined - oracle is the cost of the critic's own mistakes (with a polish adaptor
+//            the oracle is polished too, as the step is);
 //   baseline a plan that needs no model: straight ahead (route points at 1..20 m) at the current
 //            speed (speed points at v * 0.25 k) vs A*, for scale.
 // Errors are L2 distances in metres averaged over the 20 route / 10 speed points, then over the

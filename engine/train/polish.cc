@@ -30,7 +30,7 @@ Result<Rows> critic_steps(model::Engine& engine, const criticdrive::SampleSource
   auto& m = *impl.model;
   model::EngineSettings s;  // as the agents run a step (greedy, constrained), without the polish
   s.mode = implicit ? model::CriticMode::Implicit : model::CriticMode::Language;
-  s.polish = false;
+  s.polish = model::PolishMode::Off;
   std::vector<Tensor> a0r, a0s, a1r, a1s, fr, er, es;
   Rows rows;
   criticdrive::TrainSample smp;
@@ -86,7 +86,7 @@ PolishErrors errors(model::CriticVLAImpl& m, const Rows& r) {
 }  // namespace
 
 nlohmann::json PolishOptions::to_json() const {
-  return {{"targets", targets}, {"epochs", epochs}, {"batch", batch}, {"lr", lr}, {"seed", seed}};
+  return {{"targets", targets}, {"epochs", epochs}, {"batch", batch}, {"lr", lr}, {"seed", seed}, {"speed_share", speed_share}};
 }
 
 nlohmann::json PolishErrors::to_json() const {
@@ -106,7 +106,7 @@ nlohmann::json PolishReport::to_json() const {
     epochs.push_back(e);
   }
   return {{"fit_samples", fit_samples}, {"val_samples", val_samples}, {"step_seconds", step_seconds},
-          {"fit_seconds", fit_seconds}, {"epochs", epochs}};
+          {"fit_seconds", fit_seconds}, {"epochs", epochs}, {"val_final", val_final.to_json()}};
 }
 
 Result<PolishReport> fit_polish(model::Engine& engine, const criticdrive::SampleSource& data,
@@ -119,6 +119,8 @@ Result<PolishReport> fit_polish(model::Engine& engine, const criticdrive::Sample
   if (o.targets < 1 || o.targets > model::kMaxPolishTargets)
     return Status::error(fmt::format("polish: targets must be in 1..{}, got {}", model::kMaxPolishTargets, o.targets));
   if (o.epochs < 1 || o.batch < 1 || !(o.lr > 0)) return Status::error("polish: epochs, batch and lr must be positive");
+  if (!(o.speed_share >= 0 && o.speed_share <= 1))
+    return Status::error(fmt::format("polish: speed_share must be in 0..1, got {}", o.speed_share));
   if (fit.empty()) return Status::error("polish: no samples to fit on");
   if (engine.config().polish_targets != 0)
     return Status::error(fmt::format("polish: the model already has a polish adaptor (polish_targets {})",
@@ -175,6 +177,20 @@ Result<PolishReport> fit_polish(model::Engine& engine, const criticdrive::Sample
       say(line);
     }
     rep.fit_seconds = std::chrono::duration<double>(clk::now() - t1).count();
+    if (o.speed_share != 1.0) {
+      torch::NoGradGuard ng;
+      auto& last = m.critic_->polish_speed->layers.back();
+      last->weight.mul_(o.speed_share);
+      last->bias.mul_(o.speed_share);
+    }
+    if (vrows->size() > 0) {
+      rep.val_final = errors(m, *vrows);
+      const auto& e = rep.val_final;
+      say(fmt::format("polish: speed share {}: val mgs route {:.3f} -> {:.3f} speed {:.3f} -> {:.3f} | val epas route "
+                      "{:.3f} -> {:.3f} speed {:.3f} -> {:.3f}",
+                      o.speed_share, e.a1_route[1], e.route[1], e.a1_speed[1], e.speed[1], e.a1_route[2], e.route[2],
+                      e.a1_speed[2], e.speed[2]));
+    }
   } catch (const std::exception& e) {
     std::string w = e.what();
     return Status::error("polish: " + w.substr(0, w.find('\n')));

@@ -30,6 +30,11 @@ struct PolishOptions {
   int batch = 200;       // rows per Adam step
   double lr = 1e-3;      // Adam, decaying linearly to zero over the fit
   uint64_t seed = 1;     // the order of the rows in each epoch
+  // The share of its speed correction the fitted adaptor applies (its speed MLP's last layer is
+  // scaled by it after the fit; the route part is applied whole). Why: in closed loop the fully
+  // fitted speed part drives into more vehicles than the step alone (core44 x 3 seeds: 155 vehicle
+  // collisions against 100), while half of it still brings the model's own speed plans below A0.
+  double speed_share = 1.0;
   nlohmann::json to_json() const;
 };
 
@@ -45,6 +50,7 @@ struct PolishReport {
   int64_t fit_samples = 0, val_samples = 0;
   std::vector<double> train_loss;     // per epoch: route + speed mean squared error per coordinate (m^2)
   std::vector<PolishErrors> val;      // per epoch, on the validation samples (empty without any)
+  PolishErrors val_final;             // on the validation samples with speed_share applied
   double step_seconds = 0, fit_seconds = 0;  // the critic steps, the adaptor's fit
   nlohmann::json to_json() const;
 };

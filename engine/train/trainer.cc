@@ -290,7 +290,7 @@ class Loop {
   Result<TextBatch> generated_text(const Batch& b, const Tensor& ctx, int epoch, int64_t draw0) {
     std::vector<std::string> texts = b.critiques;
     model::EngineSettings gs;  // greedy, constrained: as the agents decode; the critique is all it needs
-    gs.polish = false;
+    gs.polish = model::PolishMode::Off;
     for (int64_t k = 0; k < b.size; ++k) {
       const uint64_t h = augment_seed(o_.seed ^ 0x6a09e667f3bcc909ULL, epoch, draw0 + k);
       if (static_cast<double>(h >> 11) * 0x1.0p-53 >= o_.gen_critique_share) continue;

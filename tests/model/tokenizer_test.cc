@@ -297,12 +297,14 @@ TEST(EngineSettings, FromMap) {
   auto bad_route = EngineSettings::from_map({{"route_merge", "sideways"}});
   ASSERT_FALSE(bad_route);
   EXPECT_NE(bad_route.message().find("route_merge=sideways: expected refined, flagged or input"), std::string::npos);
-  EXPECT_TRUE(EngineSettings{}.polish);
-  EXPECT_FALSE(EngineSettings::from_map({{"polish", "off"}})->polish);
-  EXPECT_TRUE(EngineSettings::from_map({{"polish", "on"}})->polish);
+  EXPECT_EQ(EngineSettings{}.polish, PolishMode::On);
+  EXPECT_EQ(EngineSettings::from_map({{"polish", "off"}})->polish, PolishMode::Off);
+  EXPECT_EQ(EngineSettings::from_map({{"polish", "on"}})->polish, PolishMode::On);
+  EXPECT_EQ(EngineSettings::from_map({{"polish", "route"}})->polish, PolishMode::Route);
+  EXPECT_EQ(EngineSettings::from_map({{"polish", "speed"}})->polish, PolishMode::Speed);
   auto bad_polish = EngineSettings::from_map({{"polish", "maybe"}});
   ASSERT_FALSE(bad_polish);
-  EXPECT_EQ(bad_polish.message(), "setting polish=maybe: expected on or off");
+  EXPECT_EQ(bad_polish.message(), "setting polish=maybe: expected on, off, route or speed");
   // An implicit critic writes no critique to read the direction risk from.
   EngineSettings implicit_flagged;
   implicit_flagged.mode = CriticMode::Implicit;

@@ -893,11 +893,19 @@ TEST(Model, PolishStartsUnchangedAndMovesOnlyTheRefinedPlan) {
   EXPECT_GT(route_moved, 0.0);
   EXPECT_GT(speed_moved, 0.0);
   EXPECT_GT(far_moved, 0.0);  // the 30 and 50 m targets reach the plan
-  EngineSettings off;
-  off.polish = false;
-  auto unpolished = e->infer(bend, off);
-  ASSERT_TRUE(unpolished);
+  EngineSettings off, route_only, speed_only;
+  off.polish = PolishMode::Off, route_only.polish = PolishMode::Route, speed_only.polish = PolishMode::Speed;
+  auto unpolished = e->infer(bend, off), rp = e->infer(bend, route_only), sp = e->infer(bend, speed_only);
+  ASSERT_TRUE(unpolished && rp && sp);
   EXPECT_TRUE(plans_equal(unpolished->refined[0], before->refined[0]));
+  for (int i = 0; i < kRoutePoints; ++i) {  // each ablation polishes its own part only
+    EXPECT_EQ(rp->refined[0].route[i], moved->refined[0].route[i]);
+    EXPECT_EQ(sp->refined[0].route[i], unpolished->refined[0].route[i]);
+  }
+  for (int i = 0; i < kSpeedPoints; ++i) {
+    EXPECT_EQ(rp->refined[0].speed[i], unpolished->refined[0].speed[i]);
+    EXPECT_EQ(sp->refined[0].speed[i], moved->refined[0].speed[i]);
+  }
   // The step polishes what it refined: polish(A0, unpolished A1) is the polished A1.
   auto in = e->impl().frame_input(bend);
   ASSERT_TRUE(in);

@@ -246,7 +246,7 @@ TEST(TrainCli, Stage1TrainsResumesAndEvalPrintsAllSections) {
   CliRun bad_polish = run_cli("route run --suite smoke --route 0 --agent criticvla --set agent.model=" + dir +
                               "/pol/last.ckpt --set sim.max_ticks=20 --set agent.polish=maybe");
   EXPECT_EQ(bad_polish.code, 2);
-  EXPECT_NE(bad_polish.err.find("polish=maybe: expected on or off"), std::string::npos) << bad_polish.err;
+  EXPECT_NE(bad_polish.err.find("polish=maybe: expected on, off, route or speed"), std::string::npos) << bad_polish.err;
   CliRun bad_beta = run_cli("train stage2 --data synthetic:36 --init " + dir + "/last.ckpt --out " + dir +
                             "/s2x --smooth-l1-beta 0");
   EXPECT_EQ(bad_beta.code, 2);

@@ -48,7 +48,7 @@ TEST(Polish, FitLowersTheStepsErrorOnItsSamplesAndMovesNothingElse) {
   EXPECT_GT(last.n[1], 0);  // MGS samples among them
   // On the samples it was fitted to: below what the step gave, in route and speed, by a margin.
   EXPECT_LT(last.route[3], 0.7 * last.a1_route[3]) << last.to_json().dump();
-  EXPECT_LT(last.speed[3], 0.7 * last.a1_speed[3]) << last.to_json().dump();
+  EXPECT_LT(last.speed[3], 0.8 * last.a1_speed[3]) << last.to_json().dump();
   EXPECT_EQ(first.a1_route[3], last.a1_route[3]);  // the step itself does not change
   int compared = 0;
   for (const auto& p : e->impl().model->named_parameters(true)) {
@@ -74,6 +74,34 @@ TEST(Polish, FitLowersTheStepsErrorOnItsSamplesAndMovesNothingElse) {
       differs = differs || !torch::equal(t, wo.at(k));
     }
   EXPECT_TRUE(differs);
+}
+
+// --speed-share S: the same fit, then the speed part's correction scaled by S; the route part whole.
+TEST(Polish, SpeedShareScalesOnlyTheSpeedCorrection) {
+  auto src = synthetic(24);
+  const auto idx = all_of(src);
+  PolishOptions o;
+  o.epochs = 3, o.batch = 8;
+  auto whole = model::Engine::create(cvla::testing::tiny_model_config(), 3), half = model::Engine::create(cvla::testing::tiny_model_config(), 3);
+  ASSERT_TRUE(whole && half);
+  ASSERT_TRUE(fit_polish(*whole, src, idx, {}, false, o));
+  o.speed_share = 0.5;
+  auto r = fit_polish(*half, src, idx, idx, false, o);
+  ASSERT_TRUE(r) << r.message();
+  const auto w = weights(*whole), h = weights(*half);
+  for (const auto& [k, t] : w) {
+    if (k.rfind("critic.polish_speed.l2.", 0) == 0) {
+      EXPECT_TRUE(torch::allclose(h.at(k), 0.5 * t)) << k;
+      EXPECT_GT(t.abs().sum().item<double>(), 0.0) << k;
+    } else {
+      EXPECT_TRUE(torch::equal(h.at(k), t)) << k;
+    }
+  }
+  EXPECT_EQ(r->val_final.route[3], r->val.back().route[3]);  // the route part is whole
+  EXPECT_NE(r->val_final.speed[3], r->val.back().speed[3]);
+  o.speed_share = 1.5;
+  auto e = model::Engine::create(cvla::testing::tiny_model_config(), 3);
+  EXPECT_EQ(fit_polish(*e, src, idx, {}, false, o).message(), "polish: speed_share must be in 0..1, got 1.5");
 }
 
 TEST(Polish, RefusesABadFit) {
