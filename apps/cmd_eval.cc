@@ -2,6 +2,7 @@
 // risk precision / recall against the annotator, on a CriticDrive file (engine/train/eval.h).
 #include <fmt/format.h>
 
+#include <algorithm>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -52,7 +53,7 @@ void add_eval_commands(CLI::App& app) {
   ev->require_subcommand(1);
   struct Opts {
     std::string data, model, split = "val", decode = "constrained", gate = "off", speed_merge = "refined",
-        route_merge = "refined", route_keys, dump;
+        route_merge = "refined", polish = "on", route_keys, dump;
     int64_t max_samples = 0;
     int expect_beams = 0;
     double risk_margin = 0.0, action_margin = 0.0;
@@ -76,6 +77,9 @@ void add_eval_commands(CLI::App& app) {
   ol->add_option("--route-merge", o->route_merge,
                  "refined (default), flagged (keep the input's route unless the critique flags a direction risk) or input "
                  "(always keep it: refine the speed only)");
+  ol->add_option("--polish", o->polish,
+                 "on (default), off, route or speed: end the step with the model's polish adaptor (when it has one), or "
+                 "only its route or speed part");
   ol->add_option("--risk-margin", o->risk_margin, "A risk is flagged only when True's logit exceeds False's by this (default 0)")
       ->check(CLI::Range(0.0, 100.0));
   ol->add_option("--action-margin", o->action_margin,
@@ -101,10 +105,19 @@ void add_eval_commands(CLI::App& app) {
                                                      {"gate", o->gate},
                                                      {"speed_merge", o->speed_merge},
                                                      {"route_merge", o->route_merge},
+                                                     {"polish", o->polish},
                                                      {"risk_margin", fmt::format("{}", o->risk_margin)},
                                                      {"action_margin", fmt::format("{}", o->action_margin)},
                                                      {"expect_beams", std::to_string(o->expect_beams)}});
-    if (!settings) return fail(kExitBadInput, "--decode/--gate/--speed-merge/--route-merge: " + settings.message());
+    if (!settings) {  // "setting route_merge=X: expected ..." -> "--route-merge X: expected ..."
+      std::string m = settings.message();
+      if (const size_t eq = m.find('='); m.rfind("setting ", 0) == 0 && eq != std::string::npos) {
+        std::string key = m.substr(8, eq - 8);
+        std::replace(key.begin(), key.end(), '_', '-');
+        m = "--" + key + " " + m.substr(eq + 1);
+      }
+      return fail(kExitBadInput, m);
+    }
     std::error_code ec;
     if (!std::filesystem::is_regular_file(o->model, ec)) return fail(kExitBadInput, "--model " + o->model + ": no such file");
     model::CheckpointMeta meta;

@@ -230,6 +230,14 @@ TEST(TrainCli, Stage1TrainsResumesAndEvalPrintsAllSections) {
   }
   CliRun ep = run_cli("eval open-loop --data synthetic:36 --model " + dir + "/pol/last.ckpt --json");
   EXPECT_EQ(ep.code, 0) << ep.err;
+  CliRun epr = run_cli("eval open-loop --data synthetic:36 --model " + dir + "/pol/last.ckpt --json --polish route");
+  EXPECT_EQ(epr.code, 0) << epr.err;
+  auto jr = nlohmann::json::parse(ep.out), jrr = nlohmann::json::parse(epr.out);
+  EXPECT_EQ(jr["waypoint_l2"]["all"]["refined"]["route_l2"], jrr["waypoint_l2"]["all"]["refined"]["route_l2"]);
+  EXPECT_NE(jr["waypoint_l2"]["all"]["refined"]["speed_l2"], jrr["waypoint_l2"]["all"]["refined"]["speed_l2"]);
+  CliRun epb = run_cli("eval open-loop --data synthetic:36 --model " + dir + "/pol/last.ckpt --polish half");
+  EXPECT_EQ(epb.code, 2);
+  EXPECT_EQ(epb.err, "criticvla: --polish half: expected on, off, route or speed\n");
   CliRun again = run_cli("train polish --data synthetic:36 --init " + dir + "/s2d/last.ckpt --out " + dir + "/pol");
   EXPECT_EQ(again.code, 2);
   EXPECT_EQ(again.err, "criticvla: --out " + dir + "/pol: already holds a checkpoint (last.ckpt); choose another folder\n");
@@ -366,13 +374,13 @@ TEST(TrainCli, Stage1TrainsResumesAndEvalPrintsAllSections) {
   }
   CliRun erb = run_cli("eval open-loop --data synthetic:36 --model " + dir + "/s2/last.ckpt --route-merge sideways");
   EXPECT_EQ(erb.code, 2);
-  EXPECT_EQ(erb.err, "criticvla: --decode/--gate/--speed-merge/--route-merge: setting route_merge=sideways: expected refined, flagged or input\n");
+  EXPECT_EQ(erb.err, "criticvla: --route-merge sideways: expected refined, flagged or input\n");
   CliRun drm = run_cli(drive + "--set agent.model=" + dir + "/s2/last.ckpt --set agent.route_merge=sideways");
   EXPECT_EQ(drm.code, 2);
   EXPECT_NE(drm.err.find("route_merge=sideways: expected refined, flagged or input"), std::string::npos) << drm.err;
   CliRun esb = run_cli("eval open-loop --data synthetic:36 --model " + dir + "/s2/last.ckpt --speed-merge fastest");
   EXPECT_EQ(esb.code, 2);
-  EXPECT_EQ(esb.err, "criticvla: --decode/--gate/--speed-merge/--route-merge: setting speed_merge=fastest: expected refined, slower or input\n");
+  EXPECT_EQ(esb.err, "criticvla: --speed-merge fastest: expected refined, slower or input\n");
   CliRun dsm = run_cli(drive + "--set agent.model=" + dir + "/s2/last.ckpt --set agent.speed_merge=fastest");
   EXPECT_EQ(dsm.code, 2);
   EXPECT_NE(dsm.err.find("speed_merge=fastest: expected refined, slower or input"), std::string::npos) << dsm.err;
