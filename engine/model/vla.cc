@@ -696,6 +696,13 @@ Status Engine::Impl::set_speed_history(int n) {
   return grow(c, "speed history");
 }
 
+Status Engine::Impl::drop_polish() {
+  if (cfg.polish_targets == 0) return Status::ok();
+  ModelConfig c = cfg;
+  c.polish_targets = 0;
+  return grow(c, "polish adaptor");
+}
+
 Status Engine::Impl::set_polish_targets(int k) {
   if (k == cfg.polish_targets) return Status::ok();
   if (cfg.polish_targets != 0)

@@ -251,6 +251,9 @@ struct Engine::Impl {
   // (outputs unchanged), its other layers drawn at torch's default seed. Error when the model
   // already has one reading another number.
   Status set_polish_targets(int k);
+  // Removes a polish adaptor (fitted to this critic: one trained further needs a new fit); the
+  // model then steps as with EngineSettings::polish = Off. Nothing to do without one.
+  Status drop_polish();
   // One critic step on a single frame's context: A0 -> (critique, A1). With a polish adaptor and
   // EngineSettings::polish, A1 is polished before the merges; `polish_frame` is then required
   // (the frame's FrameBatch::polish).

@@ -593,6 +593,14 @@ Result<TrainSummary> run_training(const TrainOptions& o, const SampleSource& dat
         return Status::error("--speed-history: " + st.message());
   }
   if (!made) return Status::error((o.stage == Stage::Stage2 ? "--init: " : "") + made.message());
+  // A polish adaptor is fitted to the critic it ends: training the critic leaves it stale, so the
+  // trained model has none (refit it with `train polish`); the manifest says so.
+  int dropped_polish = 0;
+  if (o.stage == Stage::Stage2 && made->config().polish_targets > 0) {
+    dropped_polish = made->config().polish_targets;
+    if (Status st = made->impl().drop_polish(); !st) return Status::error("--init: " + st.message());
+    init_info["polish_dropped"] = dropped_polish;  // the init's polish_targets
+  }
   if (!o.train_only.empty())
     if (Status st = check_train_only(o.train_only, *made->impl().model); !st) return st;
 

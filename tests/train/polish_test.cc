@@ -4,6 +4,7 @@
 
 #include "engine/model/engine.h"
 #include "engine/model/vla.h"
+#include "engine/train/eval.h"
 #include "engine/train/polish.h"
 #include "engine/train/synthetic_samples.h"
 #include "tests/tiny_model.h"
@@ -102,6 +103,38 @@ TEST(Polish, SpeedShareScalesOnlyTheSpeedCorrection) {
   o.speed_share = 1.5;
   auto e = model::Engine::create(cvla::testing::tiny_model_config(), 3);
   EXPECT_EQ(fit_polish(*e, src, idx, {}, false, o).message(), "polish: speed_share must be in 0..1, got 1.5");
+}
+
+// drop_polish: the model without its adaptor steps exactly as the polished one with polish=off.
+TEST(Polish, DropPolishGivesTheUnpolishedStep) {
+  auto src = synthetic(12);
+  const auto idx = all_of(src);
+  auto e = model::Engine::create(cvla::testing::tiny_model_config(), 3);
+  ASSERT_TRUE(e);
+  const int64_t plain = e->parameter_counts().total();
+  PolishOptions o;
+  o.epochs = 2, o.batch = 4;
+  ASSERT_TRUE(fit_polish(*e, src, idx, {}, false, o));
+  criticdrive::TrainSample smp;
+  ASSERT_TRUE(src.read(1, &smp));
+  const SensorFrame f = sensor_frame_of(smp);
+  model::EngineSettings off;
+  off.polish = model::PolishMode::Off;
+  auto polished = e->infer(f, {}), unpolished = e->infer(f, off);
+  ASSERT_TRUE(polished && unpolished);
+  ASSERT_TRUE(e->impl().drop_polish());
+  EXPECT_EQ(e->config().polish_targets, 0);
+  EXPECT_EQ(e->parameter_counts().total(), plain);
+  auto dropped = e->infer(f, {});
+  ASSERT_TRUE(dropped);
+  double moved = 0, same = 0;
+  for (int i = 0; i < kSpeedPoints; ++i) {
+    moved += (polished->refined[0].speed[i] - dropped->refined[0].speed[i]).norm();
+    same += (unpolished->refined[0].speed[i] - dropped->refined[0].speed[i]).norm();
+  }
+  EXPECT_GT(moved, 0.0);
+  EXPECT_EQ(same, 0.0);
+  EXPECT_TRUE(e->impl().drop_polish());  // nothing to do
 }
 
 TEST(Polish, RefusesABadFit) {

@@ -22,6 +22,7 @@
 #include "engine/train/critique_parse.h"
 #include "engine/train/data_split.h"
 #include "engine/train/eval.h"
+#include "engine/train/polish.h"
 #include "engine/train/synthetic_samples.h"
 #include "engine/train/trainer.h"
 
@@ -468,6 +469,37 @@ TEST(Trainer, TrainOnlyMovesTheNamedCriticPartsAndNothingElse) {
   auto rs = run_training(s1, src, {{"path", "memory"}}, nullptr);
   ASSERT_FALSE(rs);
   EXPECT_EQ(rs.message(), "--train-only needs stage2");
+  for (const auto& d : dirs) fs::remove_all(d);
+}
+
+// Stage-2 from a polished checkpoint: the adaptor was fitted to the critic being trained, so the
+// trained model has none, and the manifest says what was dropped.
+TEST(Trainer, Stage2FromAPolishedCheckpointDropsTheStaleAdaptor) {
+  MemorySampleSource src(samples(24, 6, true));
+  std::optional<model::Engine> first;
+  model::CheckpointMeta meta;
+  std::vector<std::string> dirs;
+  train_grown_critic(src, "pd_base", [](TrainOptions&) {}, &first, &meta, &dirs);
+  ASSERT_TRUE(first);
+  std::vector<int64_t> idx;
+  for (int64_t i = 0; i < src.size(); ++i) idx.push_back(i);
+  PolishOptions po;
+  po.epochs = 1, po.batch = 8, po.targets = 2;
+  ASSERT_TRUE(fit_polish(*first, src, idx, {}, false, po));
+  const std::string polished = dirs[1] + "/polished.ckpt";
+  ASSERT_TRUE(first->save(polished, meta));
+  TrainOptions o = base_options(Stage::Stage2, fresh_dir("pd_s2"));
+  dirs.push_back(o.out_dir);
+  o.init = polished;
+  o.epochs = 1;
+  o.epoch_samples = 16;
+  o.val_fraction = 0.0;
+  auto r = run_training(o, src, {{"path", "memory"}}, nullptr);
+  ASSERT_TRUE(r) << r.message();
+  auto e = model::Engine::load(o.out_dir + "/last.ckpt", nullptr, &meta);
+  ASSERT_TRUE(e) << e.message();
+  EXPECT_EQ(e->config().polish_targets, 0);
+  EXPECT_EQ(meta.manifest["init"]["polish_dropped"], 2);
   for (const auto& d : dirs) fs::remove_all(d);
 }
 
