@@ -19,6 +19,7 @@
 #include "coordinator/spec.h"
 #include "core/version.h"
 #include "engine/agents.h"
+#include "engine/model/model_agent.h"
 #include "scenarios/suite.h"
 #include "sim/route_record.h"
 #include "worker/job_exec.h"
@@ -32,6 +33,7 @@ Catalog catalog() {
   Catalog c;
   for (const auto& s : list_suites()) c.suites[s.name] = s.size;
   c.agents = agent_names();
+  c.pin = model::pin_model;  // a model variant's config names its weights' digest, not only their path
   return c;
 }
 

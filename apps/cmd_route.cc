@@ -6,6 +6,7 @@
 #include <iostream>
 
 #include "apps/commands.h"
+#include "engine/model/model_agent.h"
 #include "sim/sensors.h"
 #include "worker/route_job.h"
 
@@ -42,6 +43,9 @@ void add_route_commands(CLI::App& app) {
     job.seed = o->seed;
     job.agent = o->agent;
     job.settings = *sets;
+    // Pinned as a campaign pins it, so the record's config hash is the one a campaign job of the
+    // same settings files. A pin that fails means setup fails too: setup then says why, in its words.
+    (void)model::pin_model(job.agent, &job.settings);
     job.attempt = o->attempt;
     std::function<void(const World&, const SensorFrame&, const AgentOutput*)> on_tick;
     std::shared_ptr<SensorRenderer> bev;

@@ -20,6 +20,7 @@
 #include <set>
 
 #include "coordinator/curve.h"
+#include "coordinator/spec.h"
 #include "coordinator/zmq_skin.h"
 #include "core/version.h"
 #include "results/figures.h"
@@ -258,9 +259,13 @@ class Coordinator {
         const RunInfo& r = *it->second;
         if (r.config_hash != v.config_hash() || r.routes != spec_.routes || r.suite != spec_.suite) {
           plan_exit_ = 2;
+          std::string what = r.config_hash != v.config_hash() ? config_difference(r.variant_config, v.config())
+                             : r.suite != spec_.suite ? fmt::format("suite {} then, {} now", r.suite, spec_.suite)
+                                                      : std::string("another route list");
+          if (what.empty()) what = fmt::format("config hash {} then, {} now", r.config_hash, v.config_hash());
           return Status::error(fmt::format("--resume: run '{}' seed {} of campaign '{}' in {} was planned with "
-                                           "another configuration or route list; give the spec another name",
-                                           v.name, pr.seed, spec_.name, opt_.db_path));
+                                           "another configuration or route list ({}); give the spec another name or use another --db",
+                                           v.name, pr.seed, spec_.name, opt_.db_path, what));
         }
         matched.insert(r.id);
         run_ids_.push_back(r.id);

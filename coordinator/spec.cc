@@ -21,6 +21,26 @@ nlohmann::json Variant::config() const {
 
 std::string Variant::config_hash() const { return hex64(fnv1a64(config().dump())); }
 
+std::string config_difference(const nlohmann::json& then, const nlohmann::json& now) {
+  auto text = [](const nlohmann::json& j, const char* key) -> std::string {
+    if (!j.is_object() || !j.contains(key)) return "(unset)";
+    return j[key].is_string() ? j[key].get<std::string>() : j[key].dump();
+  };
+  if (text(then, "agent") != text(now, "agent"))
+    return fmt::format("agent: {} then, {} now", text(then, "agent"), text(now, "agent"));
+  static const nlohmann::json none = nlohmann::json::object();
+  const auto& a = then.is_object() && then.contains("settings") ? then["settings"] : none;
+  const auto& b = now.is_object() && now.contains("settings") ? now["settings"] : none;
+  std::set<std::string> keys;
+  for (const auto* side : {&a, &b})
+    if (side->is_object())
+      for (const auto& [k, v] : side->items()) keys.insert(k);
+  for (const auto& k : keys)
+    if (text(a, k.c_str()) != text(b, k.c_str()))
+      return fmt::format("{}: {} then, {} now", k, text(a, k.c_str()), text(b, k.c_str()));
+  return "";
+}
+
 namespace {
 
 // Thrown inside the parser only; parse_campaign turns it into the one-line Status.
@@ -304,6 +324,9 @@ class Parser {
       v.name = "default";
       s.variants.push_back(std::move(v));
     }
+    if (cat_.pin)
+      for (auto& v : s.variants)
+        if (Status st = cat_.pin(v.agent, &v.settings); !st) fail_top(fmt::format("variant '{}'", v.name), st.message());
     return s;
   }
 

@@ -34,6 +34,7 @@
 // major then seed in the given order, jobs run-major then route in the given order.
 #pragma once
 #include <cstdint>
+#include <functional>
 #include <map>
 #include <nlohmann/json.hpp>
 #include <string>
@@ -47,6 +48,11 @@ namespace cvla {
 struct Catalog {
   std::map<std::string, int> suites;  // name -> number of routes
   std::vector<std::string> agents;
+  // When set, called on every expanded variant's (agent, settings): it may add settings that pin
+  // what the settings only name (the app pins a model agent's checkpoint by its content:
+  // model::pin_model), so the config hash, the store's variant_config and the workers' jobs carry
+  // them. An error fails the parse as "FILE: variant 'NAME': reason".
+  std::function<Status(const std::string& agent, std::map<std::string, std::string>* settings)> pin;
 };
 
 struct Variant {
@@ -58,6 +64,11 @@ struct Variant {
   // Stable hash of config() (FNV-1a, hex).
   std::string config_hash() const;
 };
+
+// The first difference between a stored variant config and a planned one (both Variant::config()
+// layouts), for a --resume refusal: "agent: A then, B now" or "KEY: X then, Y now" over the
+// settings in key order, "(unset)" for a key one side lacks; "" when they are equal.
+std::string config_difference(const nlohmann::json& then, const nlohmann::json& now);
 
 struct CampaignSpec {
   std::string file;  // where it was read from ("" for a string)

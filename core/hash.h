@@ -5,6 +5,8 @@
 #include <string>
 #include <string_view>
 
+#include "core/status.h"
+
 namespace cvla {
 
 inline uint64_t fnv1a64(std::string_view s, uint64_t h = 1469598103934665603ULL) {
@@ -28,5 +30,10 @@ inline uint64_t derive_seed(uint64_t seed, std::string_view purpose) {
 }
 
 std::string hex64(uint64_t v);
+
+// A file's content digest, "fnv1a64:" + hex64(fnv1a64(its bytes)). Not cryptographic: it tells
+// two versions of one file apart (a campaign pins the checkpoint each variant was planned with).
+// Error (one line, naming the path) when it cannot be read.
+Result<std::string> file_digest(const std::string& path);
 
 }  // namespace cvla

@@ -46,6 +46,10 @@ std::string cell(const nlohmann::json& v) {
   return "-";
 }
 
+bool ends_with(const std::string& s, const std::string& tail) {
+  return s.size() >= tail.size() && s.compare(s.size() - tail.size(), tail.size(), tail) == 0;
+}
+
 // The paper table a setting key corresponds to, by the key's last component.
 const char* paper_table(const std::string& key) {
   std::string last = key.substr(key.rfind('.') == std::string::npos ? 0 : key.rfind('.') + 1);
@@ -63,7 +67,10 @@ std::vector<std::string> sweep_axes(const std::vector<RunInfo>& runs) {
   std::set<std::string> keys = {"agent"};
   for (const auto& r : runs)
     if (r.variant_config.contains("settings") && r.variant_config["settings"].is_object())
-      for (const auto& [k, v] : r.variant_config["settings"].items()) keys.insert(k);
+      for (const auto& [k, v] : r.variant_config["settings"].items())
+        // A content pin (agent.model_digest) changes with the setting that chose the file; it is
+        // not an axis of its own.
+        if (!ends_with(k, "_digest")) keys.insert(k);
   for (const auto& r : runs)
     for (const auto& k : keys) values[k].insert(value_of(r.variant_config, k));
   std::vector<std::string> axes;

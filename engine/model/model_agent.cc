@@ -16,6 +16,7 @@
 #include <vector>
 
 #include "core/agent.h"
+#include "core/hash.h"
 #include "engine/agents.h"
 #include "engine/controller.h"
 #include "engine/model/engine.h"
@@ -53,13 +54,13 @@ class ModelAgent : public Agent {
     static const char* known[] = {"model",       "mode",          "steps",       "noise",      "noise_seed",
                                   "decode",      "kv_cache",      "max_text",    "gate",       "risk_margin",
                                   "action_margin", "speed_merge", "route_merge", "plan_every", "creep",      "speed",
-                                  "checkpoint",  "checkpoint_epoch", "expect_beams", "standing_history", "polish"};
+                                  "checkpoint",  "checkpoint_epoch", "expect_beams", "standing_history", "polish", "model_digest"};
     std::map<std::string, std::string> engine_keys;
     for (const auto& [k, v] : ctx.settings) {
       if (std::find_if(std::begin(known), std::end(known), [&](const char* n) { return k == n; }) == std::end(known))
         return Status::error(fmt::format("{}: unknown setting agent.{} (known: {})", me, k, fmt::join(known, ", ")));
       if (k != "model" && k != "checkpoint" && k != "checkpoint_epoch" && k != "plan_every" && k != "creep" &&
-          k != "speed" && k != "standing_history")
+          k != "speed" && k != "standing_history" && k != "model_digest")
         engine_keys[k] = v;
     }
     if (!engine_keys.count("mode")) engine_keys["mode"] = critic_agent_ ? "critic" : "stage1";
@@ -103,34 +104,17 @@ class ModelAgent : public Agent {
     }
     controller_ = PlanController(cc);
 
-    std::string path;
-    auto mit = ctx.settings.find("model"), cit = ctx.settings.find("checkpoint");
-    if (mit != ctx.settings.end() && cit != ctx.settings.end() && mit->second != cit->second)
-      return Status::error(fmt::format("{}: agent.model={} and agent.checkpoint={} disagree (they are the same setting)",
-                                       me, mit->second, cit->second));
-    if (mit != ctx.settings.end() || cit != ctx.settings.end()) {
-      path = (mit != ctx.settings.end() ? mit : cit)->second;
-    } else {
-      auto d = default_model_path();
-      if (!d) return Status::error(me + ": " + d.message());
-      path = *d;
-    }
-    std::error_code ec;
-    // agent.checkpoint_epoch=N: agent.model names a training run's folder; its epoch_NN.ckpt is used
-    // (the critic-epochs ablation sweeps N).
-    if (auto it = ctx.settings.find("checkpoint_epoch"); it != ctx.settings.end()) {
-      char* end = nullptr;
-      long n = std::strtol(it->second.c_str(), &end, 10);
-      if (end == it->second.c_str() || *end || n < 0 || n > 9999)
-        return Status::error(fmt::format("{}: agent.checkpoint_epoch: '{}' is not an epoch number", me, it->second));
-      if (mit == ctx.settings.end() && cit == ctx.settings.end())
-        return Status::error(me + ": agent.checkpoint_epoch needs agent.model = a training run's folder");
-      if (!fs::is_directory(path, ec))
-        return Status::error(fmt::format("{}: agent.checkpoint_epoch: agent.model {} is not a folder", me, path));
-      path = (fs::path(path) / fmt::format("epoch_{:02d}.ckpt", n)).string();
-    }
-    if (!fs::is_regular_file(path, ec))
-      return Status::error(fmt::format("{}: agent.model {}: no such checkpoint file", me, path));
+    auto resolved = model_checkpoint_path(ctx.settings);
+    if (!resolved) return Status::error(me + ": " + resolved.message());
+    const std::string path = *resolved;
+    // The file's digest goes into the stats; a campaign's pinned digest must match it, so a
+    // checkpoint replaced after planning cannot drive records filed under the old one.
+    auto digest = file_digest(path);
+    if (!digest) return Status::error(me + ": agent.model " + digest.message());
+    if (auto it = ctx.settings.find("model_digest"); it != ctx.settings.end() && it->second != *digest)
+      return Status::error(fmt::format("{}: agent.model_digest: checkpoint {} is {}, not {} (it changed since the "
+                                       "campaign was planned)", me, path, *digest, it->second));
+    model_digest_ = *digest;
     CheckpointMeta meta;
     auto e = Engine::load(path, nullptr, &meta);
     if (!e) return Status::error(me + ": " + e.message());
@@ -186,7 +170,7 @@ class ModelAgent : public Agent {
   }
 
   nlohmann::json stats() const override {
-    nlohmann::json j = {{"engine_calls", engine_calls_}};
+    nlohmann::json j = {{"engine_calls", engine_calls_}, {"model_digest", model_digest_}};
     if (settings_.mode == CriticMode::None) return j;
     j["critiques"] = critiques_;
     j["well_formed_critiques"] = well_formed_;
@@ -222,12 +206,59 @@ class ModelAgent : public Agent {
   PlanController controller_;
   std::unique_ptr<Engine> engine_;
   std::string model_path_;
+  std::string model_digest_;  // file_digest(model_path_)
   std::optional<EngineOutput> last_;
   Pose2 plan_pose_;
   int64_t steps_ = 0;
 };
 
 }  // namespace
+
+Result<std::string> model_checkpoint_path(const std::map<std::string, std::string>& settings) {
+  std::string path;
+  auto mit = settings.find("model"), cit = settings.find("checkpoint");
+  if (mit != settings.end() && cit != settings.end() && mit->second != cit->second)
+    return Status::error(fmt::format("agent.model={} and agent.checkpoint={} disagree (they are the same setting)",
+                                     mit->second, cit->second));
+  const bool named = mit != settings.end() || cit != settings.end();
+  if (named) {
+    path = (mit != settings.end() ? mit : cit)->second;
+  } else {
+    auto d = default_model_path();
+    if (!d) return d.status();
+    path = *d;
+  }
+  std::error_code ec;
+  // agent.checkpoint_epoch=N: agent.model names a training run's folder; its epoch_NN.ckpt is used
+  // (the critic-epochs ablation sweeps N).
+  if (auto it = settings.find("checkpoint_epoch"); it != settings.end()) {
+    char* end = nullptr;
+    long n = std::strtol(it->second.c_str(), &end, 10);
+    if (end == it->second.c_str() || *end || n < 0 || n > 9999)
+      return Status::error(fmt::format("agent.checkpoint_epoch: '{}' is not an epoch number", it->second));
+    if (!named) return Status::error("agent.checkpoint_epoch needs agent.model = a training run's folder");
+    if (!fs::is_directory(path, ec))
+      return Status::error(fmt::format("agent.checkpoint_epoch: agent.model {} is not a folder", path));
+    path = (fs::path(path) / fmt::format("epoch_{:02d}.ckpt", n)).string();
+  }
+  if (!fs::is_regular_file(path, ec)) return Status::error(fmt::format("agent.model {}: no such checkpoint file", path));
+  return path;
+}
+
+Status pin_model(const std::string& agent, std::map<std::string, std::string>* settings) {
+  if (agent != "stage1" && agent != "criticvla") return Status::ok();
+  std::map<std::string, std::string> own;  // agent.<key> -> <key>, as the agent sees them
+  for (const auto& [k, v] : *settings)
+    if (k.rfind("agent.", 0) == 0) own[k.substr(6)] = v;
+  auto path = model_checkpoint_path(own);
+  if (!path) return path.status();
+  auto digest = file_digest(*path);
+  if (!digest) return Status::error("agent.model " + digest.message());
+  auto [it, added] = settings->emplace(kModelDigestKey, *digest);
+  if (!added && it->second != *digest)
+    return Status::error(fmt::format("{}={} but checkpoint {} is {}", kModelDigestKey, it->second, *path, *digest));
+  return Status::ok();
+}
 
 Result<std::string> default_model_path() {
   if (const char* env = std::getenv("CRITICVLA_MODEL"); env && *env) {

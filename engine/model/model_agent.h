@@ -16,6 +16,9 @@
 // Settings (agent.<key>=<value>; an unknown key fails setup):
 //   model       checkpoint path (default: the shipped models/default.ckpt, see default_model_path());
 //   checkpoint  the same (a campaign spec's `checkpoint = "..."` becomes agent.checkpoint)
+//   model_digest the checkpoint's file_digest (core/hash.h) the campaign was planned with
+//               (pin_model adds it); setup fails when the file it loads has another. The stats
+//               carry the loaded file's digest as "model_digest" either way.
 //   mode        stage1 | critic | implicit  (`criticvla` default critic; `stage1` accepts only stage1)
 //   steps       refinement steps k, 1..16 (default 1)
 //   noise       Gaussian sigma (m) added to A0 before the critic (default 0)
@@ -53,6 +56,7 @@
 // modes only), `critique` = the last critique text ("" in stage1/implicit mode); on the steps in
 // between two engine runs the same (moved) plans and critique are reported again.
 #pragma once
+#include <map>
 #include <string>
 
 #include "core/status.h"
@@ -70,5 +74,20 @@ void register_model_agents();
 //   3. <the source tree this was compiled from>/models/default.ckpt.
 // Error (one line) listing where it looked when none exists.
 Result<std::string> default_model_path();
+
+// The checkpoint file a model agent with these settings (its own keys, without "agent.") loads:
+// agent.model or agent.checkpoint (which must agree), else default_model_path(); with
+// agent.checkpoint_epoch=N, epoch_NN.ckpt in the folder agent.model names. One-line error when
+// that file does not exist.
+Result<std::string> model_checkpoint_path(const std::map<std::string, std::string>& agent_settings);
+
+// The settings key pin_model adds.
+inline constexpr const char* kModelDigestKey = "agent.model_digest";
+
+// For a model agent (`stage1`, `criticvla`), adds kModelDigestKey = the file_digest of the
+// checkpoint these settings (full keys: agent.*, sim.*) load, so a variant's config and config hash
+// name the weights and not only their path; a digest already there must match it. Other agents:
+// nothing. The campaign catalogue calls it for every variant (Catalog::pin).
+Status pin_model(const std::string& agent, std::map<std::string, std::string>* settings);
 
 }  // namespace cvla::model

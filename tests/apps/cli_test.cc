@@ -116,17 +116,23 @@ TEST(Cli, BenchScenariosPrintsMeanMedianAndMax) {
 namespace cvla {
 namespace {
 // Every example campaign under campaigns/ stays runnable as shipped: the binary (with the model
-// agents registered) plans it.
+// agents registered) plans it from the repository root, where the README runs them (their
+// checkpoint paths are relative to it), and pins each model variant's checkpoint.
 TEST(Cli, EveryShippedCampaignPlans) {
-  int n = 0;
-  for (const auto& e : std::filesystem::directory_iterator(std::string(CVLA_SOURCE_DIR) + "/campaigns")) {
+  const auto here = std::filesystem::current_path();
+  std::filesystem::current_path(CVLA_SOURCE_DIR);
+  int n = 0, pinned = 0;
+  for (const auto& e : std::filesystem::directory_iterator("campaigns")) {
     if (e.path().extension() != ".toml") continue;
     CliRun r = run_cli("campaign plan " + e.path().string());
     EXPECT_EQ(r.code, 0) << e.path() << ": " << r.err;
     EXPECT_NE(r.out.find(" jobs"), std::string::npos) << e.path();
+    pinned += r.out.find("agent.model_digest=fnv1a64:") != std::string::npos;
     ++n;
   }
+  std::filesystem::current_path(here);
   EXPECT_GE(n, 6);
+  EXPECT_GE(pinned, 5) << "the model campaigns (core44_main, core44_epochs, ...) name their weights";
 }
 }  // namespace
 }  // namespace cvla

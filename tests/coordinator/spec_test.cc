@@ -158,6 +158,53 @@ TEST(Spec, BadSpecsGiveOneLineNamingFileAndKey) {
   }
 }
 
+// The catalogue's pin sees every expanded variant; what it adds is part of the config and its hash.
+TEST(Spec, ThePinAddsToEveryVariantAndTheConfigHash) {
+  const std::string text = std::string(kBase) + "[sweep]\nspeed = [6, 8]\n";
+  auto plain = parse(text);
+  ASSERT_TRUE(plain) << plain.message();
+  Catalog c = real_catalog();
+  std::string digest = "d1";
+  c.pin = [&](const std::string& agent, std::map<std::string, std::string>* st) {
+    EXPECT_EQ(agent, "cruise");
+    (*st)["agent.model_digest"] = digest + "/" + st->at("agent.speed");
+    return Status::ok();
+  };
+  auto a = parse_campaign(text, "t.toml", c);
+  ASSERT_TRUE(a) << a.message();
+  ASSERT_EQ(a->variants.size(), 2u);
+  EXPECT_EQ(a->variants[0].settings.at("agent.model_digest"), "d1/6");
+  EXPECT_EQ(a->variants[1].settings.at("agent.model_digest"), "d1/8");
+  EXPECT_EQ(a->variants[0].config()["settings"]["agent.model_digest"], "d1/6");
+  EXPECT_NE(a->variants[0].config_hash(), plain->variants[0].config_hash());
+  digest = "d2";  // other weights behind the same path: another hash
+  auto b = parse_campaign(text, "t.toml", c);
+  ASSERT_TRUE(b) << b.message();
+  EXPECT_NE(b->variants[0].config_hash(), a->variants[0].config_hash());
+  EXPECT_EQ(config_difference(a->variants[0].config(), b->variants[0].config()),
+            "agent.model_digest: d1/6 then, d2/6 now");
+  c.pin = [](const std::string&, std::map<std::string, std::string>*) { return Status::error("agent.model m: gone"); };
+  auto bad = parse_campaign(text, "t.toml", c);
+  ASSERT_FALSE(bad);
+  EXPECT_EQ(bad.message(), "t.toml: variant 'speed=6': agent.model m: gone");
+}
+
+TEST(Spec, ConfigDifferenceNamesTheFirstDifferingField) {
+  nlohmann::json a = {{"agent", "stage1"}, {"settings", {{"agent.model", "m"}, {"agent.steps", "1"}}}};
+  EXPECT_EQ(config_difference(a, a), "");
+  nlohmann::json b = a;
+  b["agent"] = "criticvla";
+  EXPECT_EQ(config_difference(a, b), "agent: stage1 then, criticvla now");
+  nlohmann::json c = a;
+  c["settings"]["agent.steps"] = "2";
+  c["settings"]["sim.camera"] = "off";
+  EXPECT_EQ(config_difference(a, c), "agent.steps: 1 then, 2 now");  // key order
+  c["settings"]["agent.steps"] = "1";
+  EXPECT_EQ(config_difference(a, c), "sim.camera: (unset) then, off now");
+  EXPECT_EQ(config_difference(c, a), "sim.camera: off then, (unset) now");
+  EXPECT_EQ(config_difference(nlohmann::json::object(), a), "agent: (unset) then, stage1 now");
+}
+
 TEST(Spec, MissingFileIsAnError) {
   auto s = load_campaign("/nonexistent/x.toml", real_catalog());
   ASSERT_FALSE(s);

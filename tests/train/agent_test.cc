@@ -11,9 +11,11 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <map>
 #include <nlohmann/json.hpp>
 #include <string>
 
+#include "core/hash.h"
 #include "engine/agents.h"
 #include "engine/model/model_agent.h"
 #include "tests/cli_run.h"
@@ -63,6 +65,9 @@ TEST(ModelAgents, Stage1DrivesASmokeRouteWithAFreshCheckpoint) {
   EXPECT_EQ(j["criticvla"]["agent"], "stage1");
   EXPECT_FALSE(j["criticvla"]["agent_stats"].contains("error")) << j["criticvla"]["agent_stats"].dump();
   EXPECT_GT(j["criticvla"]["agent_stats"]["agent_steps"].get<int>(), 100);
+  auto digest = cvla::file_digest(ck);
+  ASSERT_TRUE(digest) << digest.message();
+  EXPECT_EQ(j["criticvla"]["agent_stats"]["model_digest"], *digest);  // which weights drove
   // The same checkpoint, critic mode: an "init" checkpoint is accepted (untrained critic, smoke only).
   CliRun c = run_cli("route run --suite smoke --route 0 --agent criticvla --seed 1 --set agent.model=" + ck +
                      " --set agent.plan_every=4 --set sim.max_ticks=60 --json");
@@ -76,6 +81,63 @@ TEST(ModelAgents, Stage1DrivesASmokeRouteWithAFreshCheckpoint) {
   EXPECT_EQ(st["risks_flagged"].size(), 6u) << st.dump();
   EXPECT_FALSE(j["criticvla"]["agent_stats"].contains("critiques")) << "stage1 writes no critique";
   fs::remove(ck);
+}
+
+// A campaign names its model's weights, not only their path: the checkpoint's content digest is
+// in each variant's config (and hash), a worker refuses a file that changed since planning, and
+// --resume refuses a store whose runs were planned with other weights.
+TEST(ModelAgents, CampaignsPinTheCheckpointByItsContent) {
+  const std::string ck = tmp("pin") + ".ckpt", keep = tmp("pin-keep") + ".ckpt";
+  ASSERT_EQ(run_cli(std::string("train init --seed 1 --out ") + ck + " " + kSmall).code, 0);
+  fs::copy_file(ck, keep, fs::copy_options::overwrite_existing);
+  auto digest = cvla::file_digest(ck);
+  ASSERT_TRUE(digest) << digest.message();
+
+  std::map<std::string, std::string> st = {{"agent.model", ck}};
+  ASSERT_TRUE(cvla::model::pin_model("stage1", &st));
+  EXPECT_EQ(st.at(cvla::model::kModelDigestKey), *digest);
+  ASSERT_TRUE(cvla::model::pin_model("stage1", &st)) << "a matching digest already there is fine";
+  std::map<std::string, std::string> cruise = {{"agent.speed", "6"}};
+  ASSERT_TRUE(cvla::model::pin_model("cruise", &cruise));
+  EXPECT_EQ(cruise.size(), 1u) << "only model agents are pinned";
+  std::map<std::string, std::string> wrong = {{"agent.model", ck}, {"agent.model_digest", "fnv1a64:0000000000000000"}};
+  auto w = cvla::model::pin_model("criticvla", &wrong);
+  ASSERT_FALSE(w);
+  EXPECT_NE(w.message().find("agent.model_digest=fnv1a64:0000000000000000 but checkpoint " + ck + " is " + *digest),
+            std::string::npos) << w.message();
+  std::map<std::string, std::string> gone = {{"agent.model", "/nonexistent.ckpt"}};
+  EXPECT_EQ(cvla::model::pin_model("stage1", &gone).message(), "agent.model /nonexistent.ckpt: no such checkpoint file");
+
+  CliRun r = run_cli("route run --suite smoke --route 0 --agent stage1 --set agent.model=" + ck +
+                     " --set agent.model_digest=fnv1a64:0000000000000000 --set sim.max_ticks=20");
+  EXPECT_EQ(r.code, 2);
+  EXPECT_EQ(lines(r.err), 1) << r.err;
+  EXPECT_NE(r.err.find("stage1: agent.model_digest: checkpoint " + ck + " is " + *digest +
+                       ", not fnv1a64:0000000000000000"), std::string::npos) << r.err;
+
+  const std::string spec = tmp("pin") + ".toml", db = tmp("pin") + ".db";
+  fs::remove(db);
+  std::ofstream(spec) << "name = \"pin\"\nsuite = \"smoke\"\nroutes = [0]\nseeds = [0]\nagent = \"stage1\"\n"
+                         "retries = 1\n[settings]\n\"agent.model\" = \"" << ck << "\"\n\"sim.max_ticks\" = 40\n";
+  CliRun plan = run_cli("campaign plan " + spec);
+  ASSERT_EQ(plan.code, 0) << plan.err;
+  EXPECT_NE(plan.out.find("agent.model_digest=" + *digest), std::string::npos) << plan.out;
+  CliRun first = run_cli("campaign run " + spec + " --db " + db + " --workers 1 --progress quiet");
+  ASSERT_EQ(first.code, 0) << first.out << first.err;
+
+  ASSERT_EQ(run_cli(std::string("train init --seed 2 --out ") + ck + " " + kSmall).code, 0);  // new weights, same path
+  auto other = cvla::file_digest(ck);
+  ASSERT_TRUE(other) << other.message();
+  ASSERT_NE(*other, *digest);
+  CliRun again = run_cli("campaign run " + spec + " --db " + db + " --workers 1 --progress quiet --resume");
+  EXPECT_EQ(again.code, 2) << again.out << again.err;
+  EXPECT_NE(again.err.find("agent.model_digest: " + *digest + " then, " + *other + " now"), std::string::npos)
+      << again.err;
+
+  fs::copy_file(keep, ck, fs::copy_options::overwrite_existing);  // the planned weights back: resumes
+  CliRun back = run_cli("campaign run " + spec + " --db " + db + " --workers 1 --progress quiet --resume");
+  EXPECT_EQ(back.code, 0) << back.out << back.err;
+  for (const auto& f : {ck, keep, spec, db}) fs::remove(f);
 }
 
 TEST(ModelAgents, SetupErrorsAreOneLine) {

@@ -114,6 +114,10 @@ TEST(Ablation, AxesAreTheSettingsThatDiffer) {
   runs.push_back(run("stage1", {{"agent.mode", "stage1"}}, 3));
   EXPECT_EQ(sweep_axes(runs), (std::vector<std::string>{"agent.mode", "agent.steps"}));
   EXPECT_TRUE(sweep_axes({runs[0]}).empty());
+  // A content pin changes with the checkpoint setting that chose the file: not an axis itself.
+  std::vector<RunInfo> epochs = {run("e5", {{"agent.checkpoint_epoch", "5"}, {"agent.model_digest", "fnv1a64:a"}}, 4),
+                                 run("e9", {{"agent.checkpoint_epoch", "9"}, {"agent.model_digest", "fnv1a64:b"}}, 5)};
+  EXPECT_EQ(sweep_axes(epochs), std::vector<std::string>{"agent.checkpoint_epoch"});
   EXPECT_EQ(ablation_tables({runs[0]}, {summary("steps=1", 80, 0.5)}, nullptr), "");
 }
 
