@@ -97,6 +97,10 @@ void add_train_polish_command(CLI::App& train) {
   c->add_option("--speed-share", o->opt.speed_share,
                 "Share of the fitted speed correction the adaptor applies, 0..1 (default 1; the route part is whole)")
       ->check(CLI::Range(0.0, 1.0));
+  c->add_option("--loss", o->opt.loss,
+                "What each part minimises: mse (mean squared error per coordinate, default) or l2 (mean distance per "
+                "point, the metric eval open-loop reports)")
+      ->check(CLI::IsMember({"mse", "l2"}));
   c->callback([o] { run_polish(*o); });
 }
 

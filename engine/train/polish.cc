@@ -56,6 +56,13 @@ Result<Rows> critic_steps(model::Engine& engine, const criticdrive::SampleSource
   return rows;
 }
 
+// One part's loss over [B, P, 2] points: mean squared error per coordinate, or (l2) the mean
+// Euclidean distance per point; the small epsilon keeps its gradient finite at zero distance.
+Tensor part_loss(const Tensor& p, const Tensor& want, bool l2) {
+  Tensor d = p - want;
+  return l2 ? (d.pow(2).sum(-1) + 1e-8).sqrt().mean() : d.pow(2).mean();
+}
+
 PlanBatch polished(model::CriticVLAImpl& m, const Rows& r, const Tensor& at) {
   return m.polish({r.a0_route.index_select(0, at), r.a0_speed.index_select(0, at)},
                   {r.a1_route.index_select(0, at), r.a1_speed.index_select(0, at)}, r.frame.index_select(0, at));
@@ -86,7 +93,8 @@ PolishErrors errors(model::CriticVLAImpl& m, const Rows& r) {
 }  // namespace
 
 nlohmann::json PolishOptions::to_json() const {
-  return {{"targets", targets}, {"epochs", epochs}, {"batch", batch}, {"lr", lr}, {"seed", seed}, {"speed_share", speed_share}};
+  return {{"targets", targets}, {"epochs", epochs}, {"batch", batch}, {"lr", lr}, {"seed", seed}, {"speed_share", speed_share},
+          {"loss", loss}};
 }
 
 nlohmann::json PolishErrors::to_json() const {
@@ -101,7 +109,7 @@ nlohmann::json PolishErrors::to_json() const {
 nlohmann::json PolishReport::to_json() const {
   nlohmann::json epochs = nlohmann::json::array();
   for (size_t i = 0; i < train_loss.size(); ++i) {
-    nlohmann::json e = {{"epoch", i + 1}, {"train_mse", train_loss[i]}};
+    nlohmann::json e = {{"epoch", i + 1}, {"train_loss", train_loss[i]}};
     if (i < val.size()) e["val"] = val[i].to_json();
     epochs.push_back(e);
   }
@@ -121,6 +129,8 @@ Result<PolishReport> fit_polish(model::Engine& engine, const criticdrive::Sample
   if (o.epochs < 1 || o.batch < 1 || !(o.lr > 0)) return Status::error("polish: epochs, batch and lr must be positive");
   if (!(o.speed_share >= 0 && o.speed_share <= 1))
     return Status::error(fmt::format("polish: speed_share must be in 0..1, got {}", o.speed_share));
+  if (o.loss != "mse" && o.loss != "l2") return Status::error("polish: loss must be mse or l2, got '" + o.loss + "'");
+  const bool l2 = o.loss == "l2";
   if (fit.empty()) return Status::error("polish: no samples to fit on");
   if (engine.config().polish_targets != 0)
     return Status::error(fmt::format("polish: the model already has a polish adaptor (polish_targets {})",
@@ -154,8 +164,8 @@ Result<PolishReport> fit_polish(model::Engine& engine, const criticdrive::Sample
         PlanBatch p = polished(m, *rows, ids);
         // Each part's mean squared error (m^2 per coordinate), summed: the speed's larger errors do
         // not drown the route's, and each MLP learns only from its own.
-        Tensor loss = (p.route - rows->expert_route.index_select(0, ids)).pow(2).mean() +
-                      (p.speed - rows->expert_speed.index_select(0, ids)).pow(2).mean();
+        Tensor loss = part_loss(p.route, rows->expert_route.index_select(0, ids), l2) +
+                      part_loss(p.speed, rows->expert_speed.index_select(0, ids), l2);
         // Linear decay to zero over the fit, so the last epoch's adaptor is not one noisy step.
         for (auto& g : opt.param_groups())
           static_cast<torch::optim::AdamOptions&>(g.options()).lr(o.lr * (1.0 - static_cast<double>(step++) / total_steps));
@@ -165,7 +175,7 @@ Result<PolishReport> fit_polish(model::Engine& engine, const criticdrive::Sample
         sum += loss.item<double>() * static_cast<double>(ids.size(0));
       }
       rep.train_loss.push_back(sum / static_cast<double>(n));
-      std::string line = fmt::format("polish epoch {}/{}: train mse {:.5f}", epoch, o.epochs, rep.train_loss.back());
+      std::string line = fmt::format("polish epoch {}/{}: train {} {:.5f}", epoch, o.epochs, o.loss, rep.train_loss.back());
       if (vrows->size() > 0) {
         rep.val.push_back(errors(m, *vrows));
         const auto& e = rep.val.back();

@@ -35,6 +35,11 @@ struct PolishOptions {
   // fitted speed part drives into more vehicles than the step alone (core44 x 3 seeds: 155 vehicle
   // collisions against 100), while half of it still brings the model's own speed plans below A0.
   double speed_share = 1.0;
+  // What each part minimises against the expert plan: "mse", the mean squared error per coordinate,
+  // or "l2", the mean Euclidean distance per point (the waypoint L2 `eval open-loop` reports). Why
+  // l2: under mse the few samples with metres of error (the model's own closed-loop states) outweigh
+  // the many it nearly gets right, and the mean distance the report measures is not what is fitted.
+  std::string loss = "mse";
   nlohmann::json to_json() const;
 };
 
@@ -48,7 +53,7 @@ struct PolishErrors {
 
 struct PolishReport {
   int64_t fit_samples = 0, val_samples = 0;
-  std::vector<double> train_loss;     // per epoch: route + speed mean squared error per coordinate (m^2)
+  std::vector<double> train_loss;     // per epoch: the route + speed loss (PolishOptions::loss; m^2 or m)
   std::vector<PolishErrors> val;      // per epoch, on the validation samples (empty without any)
   PolishErrors val_final;             // on the validation samples with speed_share applied
   double step_seconds = 0, fit_seconds = 0;  // the critic steps, the adaptor's fit

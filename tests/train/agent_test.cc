@@ -282,6 +282,7 @@ TEST(TrainCli, Stage1TrainsResumesAndEvalPrintsAllSections) {
     auto h = nlohmann::json::parse(header);
     EXPECT_EQ(h["config"]["polish_targets"], 4) << header.substr(0, 400);
     EXPECT_EQ(h["manifest"]["polish"]["fit_samples"], 24);
+    EXPECT_EQ(h["manifest"]["polish"]["options"]["loss"], "mse");  // the default
     EXPECT_TRUE(h["metrics"].contains("polish_val"));
   }
   EXPECT_TRUE(fs::exists(dir + "/pol/polish_log.json"));
@@ -313,6 +314,11 @@ TEST(TrainCli, Stage1TrainsResumesAndEvalPrintsAllSections) {
   EXPECT_EQ(run_cli("train polish --data synthetic:36 --init " + dir + "/s2d/last.ckpt --out " + dir +
                     "/pol3 --targets 5").code,
             2);
+  CliRun bad_loss = run_cli("train polish --data synthetic:36 --init " + dir + "/s2d/last.ckpt --out " + dir +
+                            "/pol3 --loss l1");
+  EXPECT_EQ(bad_loss.code, 2);
+  EXPECT_NE(bad_loss.err.find("--loss: l1 not in {mse,l2}"), std::string::npos) << bad_loss.err;
+  EXPECT_FALSE(fs::exists(dir + "/pol3/last.ckpt"));
   CliRun bad_polish = run_cli("route run --suite smoke --route 0 --agent criticvla --set agent.model=" + dir +
                               "/pol/last.ckpt --set sim.max_ticks=20 --set agent.polish=maybe");
   EXPECT_EQ(bad_polish.code, 2);

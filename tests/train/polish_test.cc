@@ -77,6 +77,32 @@ TEST(Polish, FitLowersTheStepsErrorOnItsSamplesAndMovesNothingElse) {
   EXPECT_TRUE(differs);
 }
 
+// --loss l2: each part minimises the mean distance per point (what eval reports) instead of the
+// mean squared error; it too lowers the step's error on its samples, and it is another fit.
+TEST(Polish, TheL2LossFitsTheReportedDistance) {
+  auto src = synthetic(48);
+  const auto idx = all_of(src);
+  auto e = model::Engine::create(cvla::testing::tiny_model_config(), 3), m = model::Engine::create(cvla::testing::tiny_model_config(), 3);
+  ASSERT_TRUE(e && m);
+  PolishOptions o;
+  o.epochs = 60, o.batch = 16, o.lr = 3e-3;
+  ASSERT_TRUE(fit_polish(*m, src, idx, {}, false, o));
+  o.loss = "l2";
+  auto r = fit_polish(*e, src, idx, idx, false, o);
+  ASSERT_TRUE(r) << r.message();
+  EXPECT_EQ(r->to_json()["epochs"][0].count("train_loss"), 1u);
+  EXPECT_LT(r->train_loss.back(), 0.7 * r->train_loss.front());
+  const auto& last = r->val.back();
+  EXPECT_LT(last.route[3], 0.7 * last.a1_route[3]) << last.to_json().dump();
+  EXPECT_LT(last.speed[3], 0.8 * last.a1_speed[3]) << last.to_json().dump();
+  const auto w = weights(*e), wm = weights(*m);
+  bool differs = false;
+  for (const auto& [k, t] : w)
+    if (k.rfind("critic.polish_", 0) == 0) differs = differs || !torch::equal(t, wm.at(k));
+  EXPECT_TRUE(differs);
+  EXPECT_EQ(o.to_json()["loss"], "l2");
+}
+
 // --speed-share S: the same fit, then the speed part's correction scaled by S; the route part whole.
 TEST(Polish, SpeedShareScalesOnlyTheSpeedCorrection) {
   auto src = synthetic(24);
@@ -147,6 +173,9 @@ TEST(Polish, RefusesABadFit) {
   o.targets = 0;
   EXPECT_EQ(fit_polish(*e, src, idx, {}, false, o).message(), "polish: targets must be in 1..4, got 0");
   o.targets = 2;
+  o.loss = "l1";
+  EXPECT_EQ(fit_polish(*e, src, idx, {}, false, o).message(), "polish: loss must be mse or l2, got 'l1'");
+  o.loss = "mse";
   EXPECT_EQ(fit_polish(*e, src, {}, {}, false, o).message(), "polish: no samples to fit on");
   auto bad = fit_polish(*e, src, {99}, {}, false, o);
   ASSERT_FALSE(bad);
