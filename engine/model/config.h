@@ -75,10 +75,10 @@ struct ModelConfig {
   // greedy refinements of training samples (`train polish`), and never reads the critique text.
   // Why: the refinement is trained reading the annotator's critique and runs on its own, and on
   // the model's own plans it moves them further from the expert (held-out MGS route / speed L2
-  // 0.279 / 0.637 -> 0.285 / 0.783 m); polished they are 0.256 / 0.509. Stage-1 reads two target
-  // points and no motion. In closed loop the speed part drives worse, so the shipped model's is
-  // fitted and then scaled to zero (`train polish --speed-share 0`; models/MODEL_CARD.md). Adds
-  // weights; absent in a checkpoint's config = 0.
+  // 0.279 / 0.637 -> 0.285 / 0.783 m); polished they are 0.253 / 0.491 (the shipped fit). Stage-1
+  // reads two target points and no motion. Fitted on expert-driven frames only, the speed part
+  // drives into vehicles in closed loop; the shipped model's is fitted on frames of the critic's
+  // own drive as well (models/MODEL_CARD.md). Adds weights; absent in a checkpoint's config = 0.
   int polish_targets = 0;
   // Input scales (inputs are multiplied by these).
   double target_scale = 0.05, speed_scale = 0.1, plan_scale = 0.1;
