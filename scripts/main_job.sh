@@ -6,6 +6,8 @@
 # prints progress and a per-variant summary (DS / SR mean ± std over seeds). Running it again
 # finishes an interrupted run (--resume: only jobs without a result run) or, once complete, prints
 # the summary again. Extra `campaign run` flags go after the script name (e.g. --workers 1).
+# A store planned with other weights (models/default.ckpt has changed since) is refused, naming
+# agent.model_digest: move out/main.db away to run the new model.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/install_deps.sh
