@@ -162,8 +162,8 @@ Result<PolishReport> fit_polish(model::Engine& engine, const criticdrive::Sample
       for (int64_t at = 0; at < n; at += o.batch) {
         Tensor ids = order.narrow(0, at, std::min<int64_t>(o.batch, n - at));
         PlanBatch p = polished(m, *rows, ids);
-        // Each part's mean squared error (m^2 per coordinate), summed: the speed's larger errors do
-        // not drown the route's, and each MLP learns only from its own.
+        // Each part's loss (PolishOptions::loss), summed: the speed's larger errors do not drown
+        // the route's, and each MLP learns only from its own.
         Tensor loss = part_loss(p.route, rows->expert_route.index_select(0, ids), l2) +
                       part_loss(p.speed, rows->expert_speed.index_select(0, ids), l2);
         // Linear decay to zero over the fit, so the last epoch's adaptor is not one noisy step.
