@@ -23,6 +23,7 @@
 #include "scenarios/suite.h"
 #include "sim/route_record.h"
 #include "worker/job_exec.h"
+#include "worker/world_settings.h"
 
 namespace cvla::app {
 namespace fs = std::filesystem;
@@ -33,7 +34,18 @@ Catalog catalog() {
   Catalog c;
   for (const auto& s : list_suites()) c.suites[s.name] = s.size;
   c.agents = agent_names();
+  // Every variant's settings checked against the agent's and the world's declarations at plan time,
+  // never first on a worker.
+  c.check = [](const std::string& agent, std::map<std::string, std::string>* settings,
+               std::map<std::string, std::string>* resolved, std::string* bad_key) -> Status {
+    auto r = check_settings(agent, *settings, bad_key);
+    if (!r) return r.status();
+    *settings = r->given;
+    *resolved = r->resolved;
+    return Status::ok();
+  };
   c.pin = model::pin_model;  // a model variant's config names its weights' digest, not only their path
+  c.departures = model::setting_departures;
   return c;
 }
 
@@ -172,11 +184,28 @@ void add_campaign_commands(CLI::App& app) {
 
   // --- plan ---
   auto* plan = campaign->add_subcommand("plan", "Print a campaign's variants, runs and jobs without running them");
-  auto plan_spec = std::make_shared<std::string>();
-  plan->add_option("spec", *plan_spec, "Campaign spec (TOML)")->required();
-  plan->callback([plan_spec] {
-    auto spec = load_campaign(*plan_spec, catalog());
+  struct PlanOpts {
+    std::string spec;
+    bool json = false;
+  };
+  auto po = std::make_shared<PlanOpts>();
+  plan->add_option("spec", po->spec, "Campaign spec (TOML)")->required();
+  plan->add_flag("--json", po->json, "JSON: {name, suite, routes, seeds, runs, jobs, variants: [{name, agent, "
+                                     "config_hash, settings, resolved}]}");
+  plan->callback([po] {
+    auto spec = load_campaign(po->spec, catalog());
     if (!spec) return fail(kExitBadInput, spec.message());
+    if (po->json) {
+      nlohmann::json j = {{"name", spec->name},   {"suite", spec->suite},
+                          {"routes", spec->routes}, {"seeds", spec->seeds},
+                          {"runs", spec->variants.size() * spec->seeds.size()}, {"jobs", planned_jobs(*spec)}};
+      j["variants"] = nlohmann::json::array();
+      for (const auto& v : spec->variants)
+        j["variants"].push_back({{"name", v.name}, {"agent", v.agent}, {"config_hash", v.config_hash()},
+                                 {"settings", v.settings}, {"resolved", v.resolved}, {"departures", v.departures}});
+      std::cout << j.dump(2) << "\n";
+      return;
+    }
     std::cout << fmt::format("campaign {}: suite {} ({} routes), {} seeds, {} variants, {} runs, {} jobs, retries {}, "
                              "job_timeout_s {}\n",
                              spec->name, spec->suite, spec->routes.size(), spec->seeds.size(), spec->variants.size(),
@@ -185,8 +214,11 @@ void add_campaign_commands(CLI::App& app) {
     for (const auto& v : spec->variants) {
       std::string settings;
       for (const auto& [k, val] : v.settings) settings += fmt::format(" {}={}", k, val);
-      std::cout << fmt::format("variant {}: agent {} config {}{}\n", v.name, v.agent, v.config_hash(),
-                               settings.empty() ? "" : " settings" + settings);
+      std::string departs;
+      for (const auto& d : v.departures) departs += (departs.empty() ? "" : ", ") + d;
+      std::cout << fmt::format("variant {}: agent {} config {}{}{}\n", v.name, v.agent, v.config_hash(),
+                               settings.empty() ? "" : " settings" + settings,
+                               departs.empty() ? "" : " [departs from the paper: " + departs + "]");
     }
   });
 

@@ -53,7 +53,7 @@ void add_eval_commands(CLI::App& app) {
   ev->require_subcommand(1);
   struct Opts {
     std::string data, model, split = "val", decode = "constrained", gate = "off", speed_merge = "refined",
-        route_merge = "refined", polish = "on", route_keys, dump;
+        route_merge = "refined", polish = "off", route_keys, dump;
     int64_t max_samples = 0;
     int expect_beams = 0;
     double risk_margin = 0.0, action_margin = 0.0;
@@ -78,8 +78,8 @@ void add_eval_commands(CLI::App& app) {
                  "refined (default), flagged (keep the input's route unless the critique flags a direction risk) or input "
                  "(always keep it: refine the speed only)");
   ol->add_option("--polish", o->polish,
-                 "on (default), off, route or speed: end the step with the model's polish adaptor (when it has one), or "
-                 "only its route or speed part");
+                 "off (default: the paper has none), on, route or speed: end the step with the model's polish adaptor "
+                 "(when it has one), or only its route or speed part");
   ol->add_option("--risk-margin", o->risk_margin, "A risk is flagged only when True's logit exceeds False's by this (default 0)")
       ->check(CLI::Range(0.0, 100.0));
   ol->add_option("--action-margin", o->action_margin,

@@ -9,6 +9,7 @@
 #include "engine/model/model_agent.h"
 #include "sim/sensors.h"
 #include "worker/route_job.h"
+#include "worker/world_settings.h"
 
 namespace cvla::app {
 
@@ -37,6 +38,9 @@ void add_route_commands(CLI::App& app) {
   run->callback([o] {
     auto sets = parse_settings(o->sets, {"agent.", "sim."});
     if (!sets) return fail(kExitBadInput, sets.message());
+    auto checked = check_settings(o->agent, *sets);
+    if (!checked) return fail(kExitBadInput, "--set " + checked.message());
+    *sets = checked->given;
     RouteJob job;
     job.suite = o->suite;
     job.route = o->index;

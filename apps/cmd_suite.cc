@@ -18,6 +18,7 @@
 #include "engine/agents.h"
 #include "scenarios/suite.h"
 #include "sim/route_record.h"
+#include "worker/world_settings.h"
 
 namespace cvla::app {
 namespace fs = std::filesystem;
@@ -110,6 +111,9 @@ void add_suite_commands(CLI::App& app) {
       if (s.name == o->suite) n = s.size;
     if (n < 0) return fail(kExitBadInput, fmt::format("unknown suite '{}'", o->suite));
     if (auto a = make_agent(o->agent); !a) return fail(kExitBadInput, a.message());
+    auto checked = check_settings(o->agent, *sets);
+    if (!checked) return fail(kExitBadInput, "--set " + checked.message());
+    *sets = checked->given;
     std::error_code ec;
     fs::create_directories(fs::path(o->out) / "records", ec);
     fs::create_directories(fs::path(o->out) / "logs", ec);

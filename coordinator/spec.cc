@@ -16,10 +16,16 @@ nlohmann::json Variant::config() const {
   nlohmann::json j;
   j["agent"] = agent;
   j["settings"] = settings;
+  if (!departures.empty()) j["departures"] = departures;
   return j;
 }
 
-std::string Variant::config_hash() const { return hex64(fnv1a64(config().dump())); }
+std::string Variant::config_hash() const {
+  nlohmann::json j;
+  j["agent"] = agent;
+  j["settings"] = resolved.empty() ? settings : resolved;
+  return hex64(fnv1a64(j.dump()));
+}
 
 std::string config_difference(const nlohmann::json& then, const nlohmann::json& now) {
   auto text = [](const nlohmann::json& j, const char* key) -> std::string {
@@ -48,6 +54,8 @@ struct SpecError {
   std::string msg;
 };
 
+using Regions = std::map<std::string, toml::source_region>;
+
 class Parser {
  public:
   Parser(std::string file, const Catalog& cat) : file_(std::move(file)), cat_(cat) {}
@@ -58,6 +66,12 @@ class Parser {
     throw SpecError{fmt::format("{}: {}: {}", where, key, why)};
   }
   [[noreturn]] void fail_top(const std::string& key, const std::string& why) const { fail({}, key, why); }
+  // "FILE:LINE: message" (the message names its key itself).
+  [[noreturn]] void fail_line(const toml::source_region& at, const std::string& message) const {
+    std::string where = file_.empty() ? "spec" : file_;
+    if (at.begin.line > 0) where += fmt::format(":{}", at.begin.line);
+    throw SpecError{fmt::format("{}: {}", where, message)};
+  }
 
   // Keys of a table in the order they appear in the file.
   static std::vector<std::pair<std::string, const toml::node*>> ordered(const toml::table& t) {
@@ -121,16 +135,18 @@ class Parser {
   }
 
   // Flattens a settings table: nested tables join with '.'; every key must be agent.* or sim.*.
+  // `at` (when given) gets where each key was set.
   void settings(const toml::table& t, const std::string& where, const std::string& prefix,
-                std::map<std::string, std::string>* out) const {
+                std::map<std::string, std::string>* out, Regions* at) const {
     for (auto& [k, n] : ordered(t)) {
       std::string key = prefix.empty() ? k : prefix + "." + k;
       if (auto* sub = n->as_table()) {
-        settings(*sub, where, key, out);
+        settings(*sub, where, key, out, at);
         continue;
       }
       if (!setting_key(key)) fail(n->source(), where + "." + key, "a setting key must start with agent. or sim.");
       (*out)[key] = scalar(*n, where + "." + key);
+      if (at) (*at)[key] = n->source();
     }
   }
 
@@ -220,11 +236,16 @@ class Parser {
     }
     // Agent and common settings.
     s.agent = check_agent(need("agent"), "agent");
-    if (auto* n = root.get("checkpoint")) s.checkpoint = str(*n, "checkpoint");
+    Regions base_at;  // where each setting of every variant was set; a variant's own override it
+    std::vector<Regions> variant_at;
+    if (auto* n = root.get("checkpoint")) {
+      s.checkpoint = str(*n, "checkpoint");
+      base_at["agent.checkpoint"] = n->source();
+    }
     if (auto* n = root.get("settings")) {
       auto* t = n->as_table();
       if (!t) fail(n->source(), "settings", "expected a table of agent.* / sim.* keys");
-      settings(*t, "settings", "", &s.settings);
+      settings(*t, "settings", "", &s.settings, &base_at);
     }
     if (auto* n = root.get("kind")) {
       s.kind = str(*n, "kind");
@@ -254,12 +275,14 @@ class Parser {
       struct Axis {
         std::string name, key;
         std::vector<std::string> values;
+        toml::source_region at;
       };
       std::vector<Axis> axes;
       std::set<std::string> keys;
       for (auto& [k, n] : ordered(*t)) {
         Axis ax;
         ax.name = k;
+        ax.at = n->source();
         std::string where = "sweep." + k;
         if (n->as_table()) fail(n->source(), where, "expected a list of values (write \"agent.x\" = [..] in quotes)");
         ax.key = setting_key(k) ? k : (k.find('.') == std::string::npos ? "agent." + k : "");
@@ -288,11 +311,14 @@ class Parser {
           idx[a] = rest % axes[a].values.size();
           rest /= axes[a].values.size();
         }
+        Regions at = base_at;
         for (size_t a = 0; a < axes.size(); ++a) {
           v.name += (a ? "," : "") + axes[a].name + "=" + axes[a].values[idx[a]];
           v.settings[axes[a].key] = axes[a].values[idx[a]];
+          at[axes[a].key] = axes[a].at;
         }
         s.variants.push_back(std::move(v));
+        variant_at.push_back(std::move(at));
       }
     } else if (variants) {
       auto* arr = variants->as_array();
@@ -312,21 +338,40 @@ class Parser {
         std::string ck = t.get("checkpoint") ? str(*t.get("checkpoint"), where + ".checkpoint") : s.checkpoint;
         Variant v = base(agent, ck);
         v.name = name;
+        Regions at = base_at;
+        if (auto* cn = t.get("checkpoint")) at["agent.checkpoint"] = cn->source();
         if (auto* sn = t.get("settings")) {
           auto* st = sn->as_table();
           if (!st) fail(sn->source(), where + ".settings", "expected a table of agent.* / sim.* keys");
-          settings(*st, where + ".settings", "", &v.settings);
+          settings(*st, where + ".settings", "", &v.settings, &at);
         }
         s.variants.push_back(std::move(v));
+        variant_at.push_back(std::move(at));
       }
     } else {
       Variant v = base(s.agent, s.checkpoint);
       v.name = "default";
       s.variants.push_back(std::move(v));
+      variant_at.push_back(base_at);
     }
-    if (cat_.pin)
-      for (auto& v : s.variants)
+    for (size_t i = 0; i < s.variants.size(); ++i) {
+      Variant& v = s.variants[i];
+      v.resolved = v.settings;
+      if (cat_.check) {
+        std::string bad;
+        if (Status st = cat_.check(v.agent, &v.settings, &v.resolved, &bad); !st) {
+          auto it = variant_at[i].find(bad);
+          // The key's own line; a key the file did not set (none should fail) names the variant.
+          if (it != variant_at[i].end()) fail_line(it->second, st.message());
+          fail_top(fmt::format("variant '{}'", v.name), st.message());
+        }
+      }
+      if (cat_.pin) {
         if (Status st = cat_.pin(v.agent, &v.settings); !st) fail_top(fmt::format("variant '{}'", v.name), st.message());
+        for (const auto& [k, val] : v.settings) v.resolved[k] = val;
+      }
+      if (cat_.departures) v.departures = cat_.departures(v.agent, v.resolved);
+    }
     return s;
   }
 

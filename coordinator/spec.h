@@ -53,15 +53,32 @@ struct Catalog {
   // model::pin_model), so the config hash, the store's variant_config and the workers' jobs carry
   // them. An error fails the parse as "FILE: variant 'NAME': reason".
   std::function<Status(const std::string& agent, std::map<std::string, std::string>* settings)> pin;
+  // When set, called on every expanded variant before `pin`: it validates the settings against the
+  // agent's and the world's declarations (worker/world_settings.h check_settings), rewrites them in
+  // canonical text and fills `resolved` with every default too. An error is one line "KEY: reason"
+  // with the key in `bad_key`; the parse fails as "FILE:LINE: KEY: reason" at the line that set it.
+  std::function<Status(const std::string& agent, std::map<std::string, std::string>* settings,
+                       std::map<std::string, std::string>* resolved, std::string* bad_key)>
+      check;
+  // When set, the ways a variant's method departs from the paper's (model::setting_departures),
+  // kept in Variant::departures; `campaign plan` and the report mark such variants.
+  std::function<std::vector<std::string>(const std::string& agent, const std::map<std::string, std::string>& settings)>
+      departures;
 };
 
 struct Variant {
   std::string name;
   std::string agent;
   std::map<std::string, std::string> settings;  // merged: [settings], then variant/sweep values
-  // {"agent": ..., "settings": {...}}: what the store keeps as the run's variant_config.
+  // `settings` plus every declared default (Catalog::check); equal to `settings` without a check.
+  std::map<std::string, std::string> resolved;
+  // How its method departs from the paper's ("agent.gate=risk", ...); empty for the paper's.
+  std::vector<std::string> departures;
+  // {"agent": ..., "settings": {...}, "departures": [...] (when any)}: what the store keeps as the
+  // run's variant_config.
   nlohmann::json config() const;
-  // Stable hash of config() (FNV-1a, hex).
+  // Stable hash (FNV-1a, hex) of the agent and the resolved settings: equal configs written
+  // differently (agent.speed = 6 / 6.0, or a default given explicitly) hash the same.
   std::string config_hash() const;
 };
 

@@ -9,13 +9,16 @@
 
 #include "core/route.h"
 #include "core/scene.h"
+#include "core/settings.h"
 #include "core/status.h"
 
 namespace cvla {
 
 struct AgentContext {
   const DenseRoute* route = nullptr;            // the global plan, world frame
-  std::map<std::string, std::string> settings;  // agent.* keys of --set, prefix removed
+  // agent.* keys of --set / the job, prefix removed, as raw text: the agent reads them once,
+  // through its settings_schema() (SettingsDecl::read), into its own settings struct.
+  std::map<std::string, std::string> settings;
   uint64_t seed = 0;
 };
 
@@ -35,6 +38,10 @@ class Agent {
   // `priv` is non-null only when wants_privileged() is true.
   virtual Result<AgentOutput> step(const SensorFrame& frame, const PrivilegedSnapshot* priv) = 0;
   virtual bool wants_privileged() const { return false; }
+  // Every agent.* setting this agent accepts (prefix "agent."), declared once; campaign planning
+  // and `criticvla agents show` read it, setup() reads its settings through it. The reference
+  // stays valid for the program's life (agents keep their schema in a function-local static).
+  virtual const SettingsSchema& settings_schema() const;
   // Steps between two calls at 20 Hz ticks (2 = 10 Hz); the last control is held in between.
   virtual int tick_interval() const { return 1; }
   // What the agent counted over the route (e.g. critiques written, risks flagged), merged into the

@@ -11,17 +11,6 @@ namespace {
 constexpr double kWheelbase = 2.9;
 constexpr double kMaxSteer = 0.61;  // rad at steer = 1, the simulator's ego
 
-Result<double> parse_number(const std::map<std::string, std::string>& s, const std::string& key, double def,
-                            double lo, double hi) {
-  auto it = s.find(key);
-  if (it == s.end()) return def;
-  char* end = nullptr;
-  double v = std::strtod(it->second.c_str(), &end);
-  if (end == it->second.c_str() || *end != '\0' || !std::isfinite(v))
-    return Status::error(fmt::format("agent.{}: '{}' is not a number", key, it->second));
-  if (v < lo || v > hi) return Status::error(fmt::format("agent.{}: {} outside [{}, {}]", key, v, lo, hi));
-  return v;
-}
 }  // namespace
 
 double Pid::step(double e, double dt) {
@@ -32,26 +21,30 @@ double Pid::step(double e, double dt) {
   return g_.kp * e + g_.ki * integral_ + g_.kd * d;
 }
 
+const SettingsDecl<CruiseSettings>& CruiseSettings::decl() {
+  static const SettingsDecl<CruiseSettings> d = [] {
+    SettingsDecl<CruiseSettings> d("agent 'cruise'", "agent.");
+    d.number("speed", &CruiseSettings::speed, 0.0, 40.0, "target speed (m/s)")
+        .number("offset", &CruiseSettings::offset, -50.0, 50.0, "lateral offset from the centreline (m, left positive)")
+        .number("offset_from", &CruiseSettings::offset_from, -1e9, 1e9, "route metre where the offset starts")
+        .number("offset_to", &CruiseSettings::offset_to, -1e9, 1e9, "route metre where the offset ends")
+        .number("stop_at", &CruiseSettings::stop_at, -1.0, 1e6, "route metre to stop at (-1: none)")
+        .number("stop_for", &CruiseSettings::stop_for, 0.0, 1e9, "seconds to stand at the stop")
+        .number("stop_before_junction", &CruiseSettings::stop_before_junction, -1.0, 1e3,
+                "stop this many metres before the route's first junction (-1: off)");
+    return d;
+  }();
+  return d;
+}
+
 Status CruiseAgent::setup(const AgentContext& ctx) {
   if (!ctx.route || ctx.route->size() < 2) return Status::error("cruise: needs a route");
   route_ = ctx.route;
-  static const char* known[] = {"speed",   "offset",   "offset_from", "offset_to",
-                                "stop_at", "stop_for", "stop_before_junction"};
-  for (const auto& [k, v] : ctx.settings)
-    if (std::find_if(std::begin(known), std::end(known), [&](const char* n) { return k == n; }) == std::end(known))
-      return Status::error(fmt::format("cruise: unknown setting agent.{}", k));
-  auto get = [&](const char* key, double def, double lo, double hi, double* out) -> Status {
-    auto r = parse_number(ctx.settings, key, def, lo, hi);
-    if (!r) return r.status();
-    *out = *r;
-    return Status::ok();
-  };
-  for (Status st : {get("speed", 8.0, 0.0, 40.0, &speed_), get("offset", 0.0, -50.0, 50.0, &offset_),
-                    get("offset_from", -1e9, -1e9, 1e9, &offset_from_), get("offset_to", 1e9, -1e9, 1e9, &offset_to_),
-                    get("stop_at", -1.0, -1.0, 1e6, &stop_at_), get("stop_for", 1e9, 0.0, 1e9, &stop_for_)})
-    if (!st) return st;
-  double before = -1;
-  if (Status st = get("stop_before_junction", -1.0, -1.0, 1e3, &before); !st) return st;
+  auto s = CruiseSettings::decl().read(ctx.settings);
+  if (!s) return s.status();
+  speed_ = s->speed, offset_ = s->offset, offset_from_ = s->offset_from, offset_to_ = s->offset_to;
+  stop_at_ = s->stop_at, stop_for_ = s->stop_for;
+  const double before = s->stop_before_junction;
   if (before >= 0) {
     int j = route_->first_junction_index();
     if (j < 0) return Status::error("cruise: agent.stop_before_junction set but the route has no junction");

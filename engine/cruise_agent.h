@@ -1,10 +1,7 @@
 // `cruise`: the baseline agent. Follows the route centreline (optionally at a lateral offset) at a
 // fixed target speed with PID control and reacts to nothing: a real lower bound.
 //
-// Settings (agent.<key>=<value>): speed (m/s, default 8), offset (m, left positive, default 0),
-// offset_from / offset_to (route metres where the offset applies, default whole route),
-// stop_at (route metre to stop at, default none), stop_before_junction (stop this many metres
-// before the route's first junction instead), stop_for (s to stand there, default forever).
+// Settings: CruiseSettings below (`criticvla agents show cruise`).
 #pragma once
 #include "core/agent.h"
 
@@ -28,9 +25,22 @@ class Pid {
   bool first_ = true;
 };
 
+// The cruise agent's settings (agent.<name>); the initialisers are the defaults.
+struct CruiseSettings {
+  double speed = 8.0;                  // target speed, m/s
+  double offset = 0.0;                 // lateral offset from the centreline, m, left positive
+  double offset_from = -1e9;           // route metres where the offset applies
+  double offset_to = 1e9;
+  double stop_at = -1.0;               // route metre to stop at (< 0: none)
+  double stop_for = 1e9;               // seconds to stand there
+  double stop_before_junction = -1.0;  // stop this many metres before the first junction (< 0: off)
+  static const SettingsDecl<CruiseSettings>& decl();
+};
+
 class CruiseAgent : public Agent {
  public:
   std::string name() const override { return "cruise"; }
+  const SettingsSchema& settings_schema() const override { return CruiseSettings::decl().schema(); }
   Status setup(const AgentContext& ctx) override;
   Result<AgentOutput> step(const SensorFrame& frame, const PrivilegedSnapshot* priv) override;
 

@@ -12,6 +12,7 @@
 #include <toml++/toml.h>
 
 #include "core/hash.h"
+#include "core/version.h"
 #include "scenarios/b2d_routes.h"
 #include "scenarios/weather.h"
 
@@ -20,9 +21,7 @@ namespace fs = std::filesystem;
 
 std::string suite_data_dir() {
   if (const char* d = std::getenv("CRITICVLA_DATA_DIR"); d && *d) return d;
-  fs::path here(__FILE__);
-  if (here.is_relative()) here = fs::current_path() / here;
-  return (here.parent_path() / "data").string();
+  return (fs::path(source_dir()) / "scenarios" / "data").string();
 }
 
 std::string suite_file_path(const std::string& suite) { return (fs::path(suite_data_dir()) / (suite + ".toml")).string(); }

@@ -49,7 +49,7 @@
 // their family is registered (other routes do not change, each has its own random stream).
 //
 // Where the files live: $CRITICVLA_DATA_DIR if set, else the `data` folder next to this source
-// file (the path is compiled in from __FILE__), so the binary works from any working directory.
+// file (the source tree is compiled in: core/version.h source_dir()), so the binary works from any working directory.
 #pragma once
 #include <cstdint>
 #include <map>

@@ -14,7 +14,6 @@ namespace {
 
 constexpr const char* kDirKey = "sim.collect.dir";
 constexpr const char* kEveryKey = "sim.collect.every";
-constexpr const char* kPerturbKey = "sim.collect.perturb";
 constexpr const char* kStillKey = "sim.collect.still_every";
 constexpr const char* kDriverKey = "sim.collect.driver";
 constexpr const char* kDriverModelKey = "sim.collect.driver_model";
@@ -27,46 +26,39 @@ enum PerturbKind { kSteer = 0, kBrake = 1, kThrottle = 2 };
 bool is_collect_key(const std::string& key) { return key.rfind("sim.collect.", 0) == 0; }
 bool is_driver_key(const std::string& key) { return key == kDriverKey || key == kDriverModelKey; }
 
+const SettingsSchema& collect_settings_schema() {
+  static const SettingsSchema s = [] {
+    SettingsSchema s("the world", "sim.");
+    s.text("collect.dir", std::nullopt, "CriticDrive collection: the folder shards go to (turns collection on)")
+        .integer("collect.every", std::nullopt, 1, 1000, "keep a frame every N ticks (default 5)")
+        .number("collect.perturb", std::nullopt, 0.0, 5.0, "control perturbations per second (default 0)")
+        .integer("collect.still_every", std::nullopt, 0, 100000,
+                 "while standing, keep a frame every N ticks (default 40; 0: every collect.every)")
+        .text("collect.driver", std::nullopt, "DAgger: the agent whose control is applied (the expert labels)")
+        .text("collect.driver_model", std::nullopt, "the driver's agent.model");
+    return s;
+  }();
+  return s;
+}
+
 Result<std::optional<CollectOptions>> parse_collect_settings(const std::map<std::string, std::string>& s) {
   CollectOptions o;
-  bool any = false, dir = false, still = false;
-  for (const auto& [k, v] : s) {
-    if (!is_collect_key(k)) continue;
-    any = true;
-    if (k == kDirKey) {
-      if (v.empty()) return Status::error(fmt::format("{}: empty path", k));
-      o.dir = v;
-      dir = true;
-    } else if (k == kEveryKey) {
-      char* end = nullptr;
-      long x = std::strtol(v.c_str(), &end, 10);
-      if (end == v.c_str() || *end || x < 1 || x > 1000)
-        return Status::error(fmt::format("{}: '{}' is not an integer in [1, 1000]", k, v));
-      o.every = static_cast<int>(x);
-    } else if (k == kPerturbKey) {
-      char* end = nullptr;
-      double x = std::strtod(v.c_str(), &end);
-      if (end == v.c_str() || *end || !(x >= 0.0 && x <= 5.0))
-        return Status::error(fmt::format("{}: '{}' is not a rate in [0, 5] per second", k, v));
-      o.perturb = x;
-    } else if (k == kStillKey) {
-      char* end = nullptr;
-      long x = std::strtol(v.c_str(), &end, 10);
-      if (end == v.c_str() || *end || x < 0 || x > 100000)
-        return Status::error(fmt::format("{}: '{}' is not an integer in [0, 100000]", k, v));
-      o.still_every = static_cast<int>(x);
-      still = true;
-    } else if (k == kDriverKey) {
-      if (v.empty() || v == "expert") return Status::error(fmt::format("{}: '{}' is not another agent's name", k, v));
-      o.driver = v;
-    } else if (k == kDriverModelKey) {
-      if (v.empty()) return Status::error(fmt::format("{}: empty path", k));
-      o.driver_model = v;
-    } else {
-      return Status::error(fmt::format("unknown setting '{}' ({}, {}, {}, {}, {}, {})", k, kDirKey, kEveryKey,
-                                       kPerturbKey, kStillKey, kDriverKey, kDriverModelKey));
-    }
+  std::map<std::string, std::string> keys;
+  for (const auto& [k, v] : s)
+    if (is_collect_key(k)) keys[k] = v;
+  auto read = collect_settings_schema().read_full(keys);
+  if (!read) return read.status();
+  const Settings& c = *read;
+  const bool any = !keys.empty(), dir = c.has("collect.dir"), still = c.has("collect.still_every");
+  if (dir) o.dir = c.text("collect.dir");
+  if (c.has("collect.every")) o.every = static_cast<int>(c.integer("collect.every"));
+  if (c.has("collect.perturb")) o.perturb = c.number("collect.perturb");
+  if (still) o.still_every = static_cast<int>(c.integer("collect.still_every"));
+  if (c.has("collect.driver")) {
+    o.driver = c.text("collect.driver");
+    if (o.driver == "expert") return Status::error(fmt::format("{}: '{}' is not another agent's name", kDriverKey, o.driver));
   }
+  if (c.has("collect.driver_model")) o.driver_model = c.text("collect.driver_model");
   if (!o.driver_model.empty() && o.driver.empty())
     return Status::error(fmt::format("{} needs {}", kDriverModelKey, kDriverKey));
   if (!still) o.still_every = (o.still_every + o.every - 1) / o.every * o.every;  // the default, on the grid

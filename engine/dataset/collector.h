@@ -40,6 +40,7 @@
 #include <string>
 
 #include "core/agent.h"
+#include "core/settings.h"
 #include "engine/criticdrive/perturb.h"
 #include "engine/dataset/shard.h"
 
@@ -58,6 +59,9 @@ struct CollectOptions {
 // The sim.collect.* keys of `settings`: nullopt when sim.collect.dir is absent (and no other
 // sim.collect.* key is given); an unknown key or a bad value is a one-line error naming the key.
 Result<std::optional<CollectOptions>> parse_collect_settings(const std::map<std::string, std::string>& settings);
+// The sim.* declarations of the sim.collect.* keys (no defaults: their presence turns collection
+// on); the world's schema (worker/world_settings.h) includes them.
+const SettingsSchema& collect_settings_schema();
 // True for the keys parse_collect_settings owns.
 bool is_collect_key(const std::string& key);
 // True for the sim.collect.* keys that change what is driven (the driver): they are part of a

@@ -20,26 +20,6 @@ constexpr double kInf = std::numeric_limits<double>::infinity();
 constexpr double kEgoMaxSteer = ctrl::kEgoMaxSteerRad;
 constexpr double kStepSeconds = 0.05;
 
-Result<double> parse_number(const std::map<std::string, std::string>& s, const std::string& key, double def, double lo,
-                            double hi) {
-  auto it = s.find(key);
-  if (it == s.end()) return def;
-  char* end = nullptr;
-  double v = std::strtod(it->second.c_str(), &end);
-  if (end == it->second.c_str() || *end != '\0' || !std::isfinite(v))
-    return Status::error(fmt::format("agent.{}: '{}' is not a number", key, it->second));
-  if (v < lo || v > hi) return Status::error(fmt::format("agent.{}: {} outside [{}, {}]", key, v, lo, hi));
-  return v;
-}
-
-Result<bool> parse_switch(const std::map<std::string, std::string>& s, const std::string& key, bool def) {
-  auto it = s.find(key);
-  if (it == s.end()) return def;
-  if (it->second == "on") return true;
-  if (it->second == "off") return false;
-  return Status::error(fmt::format("agent.{}: expected on or off, got '{}'", key, it->second));
-}
-
 bool is_vru(const ActorState& a) { return a.kind == ActorKind::Pedestrian || a.kind == ActorKind::Bicycle; }
 
 ConstraintKind kind_of(const ActorState& a) {
@@ -68,29 +48,27 @@ ExpertAgent::ExpertAgent() {
   controller_ = PlanController(c);
 }
 
+const SettingsDecl<ExpertSettings>& ExpertSettings::decl() {
+  static const SettingsDecl<ExpertSettings> d = [] {
+    const std::vector<std::pair<std::string, bool>> on_off = {{"on", true}, {"off", false}};
+    SettingsDecl<ExpertSettings> d("agent 'expert'", "agent.");
+    d.number("speed", &ExpertSettings::speed_cap, 0.0, 1e9, "cap on the cruise target speed (m/s)")
+        .number("target_ratio", &ExpertSettings::target_ratio, 0.05, 1.5, "share of the speed limit to cruise at")
+        .choice("lane_shift", &ExpertSettings::lane_shift, on_off, "leave the lane's middle past obstacles")
+        .choice("forecast", &ExpertSettings::forecast, on_off, "the 2 s collision forecast")
+        .choice("junction_check", &ExpertSettings::junction_check, on_off, "check crossing traffic before a junction")
+        .choice("trace", &ExpertSettings::trace, on_off, "one line of ExpertDebug per step on stderr");
+    return d;
+  }();
+  return d;
+}
+
 Status ExpertAgent::setup(const AgentContext& ctx) {
   if (!ctx.route || ctx.route->size() < 2) return Status::error("expert: needs a route");
   route_ = ctx.route;
-  static const char* known[] = {"speed", "target_ratio", "lane_shift", "forecast", "junction_check", "trace"};
-  for (const auto& [k, v] : ctx.settings)
-    if (std::find_if(std::begin(known), std::end(known), [&](const char* n) { return k == n; }) == std::end(known))
-      return Status::error(fmt::format("expert: unknown setting agent.{} (known: speed, target_ratio, lane_shift, "
-                                       "forecast, junction_check, trace)", k));
-  ExpertSettings s;
-  auto speed = parse_number(ctx.settings, "speed", 1e9, 0.0, 1e9);
-  if (!speed) return speed.status();
-  s.speed_cap = *speed;
-  auto ratio = parse_number(ctx.settings, "target_ratio", kTargetSpeedRatio, 0.05, 1.5);
-  if (!ratio) return ratio.status();
-  s.target_ratio = *ratio;
-  for (auto [key, out] : {std::pair<const char*, bool*>{"lane_shift", &s.lane_shift},
-                          {"forecast", &s.forecast}, {"junction_check", &s.junction_check},
-                          {"trace", &s.trace}}) {
-    auto r = parse_switch(ctx.settings, key, std::string(key) != "trace");
-    if (!r) return r.status();
-    *out = *r;
-  }
-  settings_ = s;
+  auto s = ExpertSettings::decl().read(ctx.settings);
+  if (!s) return s.status();
+  settings_ = *s;
   index_ = 0;
   tracked_ = false;
   last_time_ = -1.0;

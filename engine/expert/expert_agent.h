@@ -34,13 +34,7 @@
 //  6. Plan: 20 route points at 1..20 m along the path; 10 speed points = the bicycle rollout of
 //     the speed plan at 0.25..2.5 s. Control = PlanController(plan, speed), creeping off.
 //
-// Settings (agent.<key>=<value>; an unknown key fails setup):
-//   speed          cap on the cruise target, m/s (default none)
-//   target_ratio   share of the speed limit to cruise at (default 0.72)
-//   lane_shift     on|off (default on)
-//   forecast       on|off: the collision forecast (default on)
-//   junction_check on|off (default on)
-//   trace          on|off: one line of ExpertDebug per step on stderr (default off)
+// Settings: ExpertSettings below (`criticvla agents show expert`).
 #pragma once
 #include <map>
 #include <set>
@@ -55,13 +49,15 @@
 
 namespace cvla {
 
+// The expert's settings (agent.<name>); the initialisers are the defaults.
 struct ExpertSettings {
-  double speed_cap = 1e9;
-  double target_ratio = expert::kTargetSpeedRatio;
-  bool lane_shift = true;
-  bool forecast = true;
-  bool junction_check = true;
-  bool trace = false;
+  double speed_cap = 1e9;                           // agent.speed: cap on the cruise target, m/s
+  double target_ratio = expert::kTargetSpeedRatio;  // share of the speed limit to cruise at
+  bool lane_shift = true;                           // on|off
+  bool forecast = true;                             // on|off: the collision forecast
+  bool junction_check = true;                       // on|off
+  bool trace = false;                               // on|off: one line of ExpertDebug per step on stderr
+  static const SettingsDecl<ExpertSettings>& decl();
 };
 
 // What the expert decided on its last step (tests, logs, the report).
@@ -88,6 +84,7 @@ class ExpertAgent : public Agent {
  public:
   ExpertAgent();
   std::string name() const override { return "expert"; }
+  const SettingsSchema& settings_schema() const override { return ExpertSettings::decl().schema(); }
   Status setup(const AgentContext& ctx) override;
   Result<AgentOutput> step(const SensorFrame& frame, const PrivilegedSnapshot* priv) override;
   bool wants_privileged() const override { return true; }

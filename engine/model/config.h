@@ -171,8 +171,8 @@ struct EngineSettings {
   int expect_beams = 0;
   // Whether a critic step ends with the model's polish adaptor (agent.polish; a model without one,
   // ModelConfig::polish_targets = 0, has nothing to apply): on (both parts), off, or only its route
-  // or only its speed part (the ablations).
-  PolishMode polish = PolishMode::On;
+  // or only its speed part (the ablations). Off by default: the paper has no polish adaptor.
+  PolishMode polish = PolishMode::Off;
 
   // From agent/campaign settings: mode=stage1|critic|implicit, steps=K (0: Stage-1 only), noise=SIGMA,
   // noise_seed=N, decode=constrained|free, kv_cache=true|false, max_text=N, gate=off|risk,

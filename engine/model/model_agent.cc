@@ -11,12 +11,14 @@
 #include <cmath>
 #include <cstdlib>
 #include <filesystem>
+#include <limits>
 #include <map>
 #include <optional>
 #include <vector>
 
 #include "core/agent.h"
 #include "core/hash.h"
+#include "core/version.h"
 #include "engine/agents.h"
 #include "engine/controller.h"
 #include "engine/model/engine.h"
@@ -28,14 +30,7 @@ namespace fs = std::filesystem;
 
 namespace {
 
-// The source tree this file was compiled from: __FILE__ is absolute in CMake builds.
-std::string compiled_source_dir() {
-  std::string f = __FILE__;
-  const std::string tail = "engine/model/model_agent.cc";
-  if (f.size() > tail.size() && f.compare(f.size() - tail.size(), tail.size(), tail) == 0)
-    return f.substr(0, f.size() - tail.size());
-  return "";
-}
+std::string compiled_source_dir() { return std::string(source_dir()) + "/"; }
 
 Plan move_plan(const Plan& p, const Pose2& from, const Pose2& to) {
   Plan out;
@@ -44,64 +39,112 @@ Plan move_plan(const Plan& p, const Pose2& from, const Pose2& to) {
   return out;
 }
 
+// The model agents' settings (agent.<name>); the initialisers are the defaults, except `mode`,
+// whose default is the agent's own (critic for criticvla; stage1 accepts only stage1).
+struct ModelAgentSettings {
+  std::string model, checkpoint;           // checkpoint path ("": the shipped default)
+  std::optional<int> checkpoint_epoch;     // epoch_NN.ckpt in the folder agent.model names
+  std::string model_digest;                // pinned at planning (pin_model)
+  int plan_every = 2;                      // engine every N agent steps
+  bool creep = true;                       // the controller's deadlock creep
+  std::optional<double> speed;             // cap on the driven speed, m/s
+  std::string standing_history = "dataset";
+  std::optional<int> max_text;             // cap on critique tokens
+  CriticMode stage1_mode = CriticMode::None;  // the stage1 agent's mode: always Stage-1
+  EngineSettings engine;
+
+  static const SettingsDecl<ModelAgentSettings>& decl(bool critic_agent) {
+    static const SettingsDecl<ModelAgentSettings> critic = make(true), stage1 = make(false);
+    return critic_agent ? critic : stage1;
+  }
+
+ private:
+  static SettingsDecl<ModelAgentSettings> make(bool critic_agent) {
+    using S = ModelAgentSettings;
+    const std::vector<std::pair<std::string, bool>> on_off = {{"on", true}, {"off", false}};
+    SettingsDecl<S> d(critic_agent ? "agent 'criticvla'" : "agent 'stage1'", "agent.");
+    d.text("model", &S::model, "checkpoint path (default: the shipped models/default.ckpt)")
+        .text("checkpoint", &S::checkpoint, "the same as agent.model (a spec's checkpoint = \"...\")")
+        .integer("checkpoint_epoch", &S::checkpoint_epoch, 0, 9999,
+                 "use epoch_NN.ckpt of the training run folder agent.model names")
+        .text("model_digest", &S::model_digest, "the checkpoint's file digest, pinned when a campaign is planned");
+    if (critic_agent) {
+      d.choice("mode", [](S& s) -> CriticMode& { return s.engine.mode; },
+               std::vector<std::pair<std::string, CriticMode>>{
+                   {"critic", CriticMode::Language}, {"stage1", CriticMode::None}, {"implicit", CriticMode::Implicit}},
+               "critic: language critic; implicit: the implicit critic; stage1: Stage-1 only");
+    } else {
+      d.choice("mode", &S::stage1_mode,
+               std::vector<std::pair<std::string, CriticMode>>{{"stage1", CriticMode::None}},
+               "the stage1 agent runs Stage-1 only (use --agent criticvla for a critic)");
+    }
+    d.integer("steps", [](S& s) -> int& { return s.engine.refine_steps; }, 0, 16,
+              "refinement steps k (0: Stage-1 only)")
+        .number("noise", [](S& s) -> double& { return s.engine.noise_sigma; }, 0.0, 1e3,
+                "Gaussian sigma (m) added to A0 before the critic")
+        .integer("noise_seed", [](S& s) -> uint64_t& { return s.engine.noise_seed; }, 0,
+                 int64_t{1} << 53, "seed of that noise (the stream also depends on the step)")
+        .choice("decode", [](S& s) -> bool& { return s.engine.constrained; },
+                std::vector<std::pair<std::string, bool>>{{"constrained", true}, {"free", false}},
+                "constrained: template tokens forced, decisions masked to the grammar's choices")
+        .flag("kv_cache", [](S& s) -> bool& { return s.engine.kv_cache; }, "reuse keys and values while decoding")
+        .integer("max_text", [](S& s) -> std::optional<int>& { return s.max_text; }, 1, 4096,
+                 "cap on critique tokens (default: the model's)")
+        .choice("gate", [](S& s) -> bool& { return s.engine.gate_on_risk; },
+                std::vector<std::pair<std::string, bool>>{{"off", false}, {"risk", true}},
+                "risk: A1 = A0 when the critique flags no risk (not in the paper)")
+        .number("risk_margin", [](S& s) -> double& { return s.engine.risk_margin; }, 0.0, 1e3,
+                "logit margin a risk's True needs over False (not in the paper)")
+        .number("action_margin", [](S& s) -> double& { return s.engine.action_margin; }, 0.0, 1e3,
+                "logit margin reduce / increase need over maintain (not in the paper)")
+        .choice("speed_merge", [](S& s) -> SpeedMerge& { return s.engine.speed_merge; },
+                std::vector<std::pair<std::string, SpeedMerge>>{
+                    {"refined", SpeedMerge::Refined}, {"slower", SpeedMerge::Slower}, {"input", SpeedMerge::Input}},
+                "which speed points a step hands on: refined (the paper), slower, input (route-only ablation)")
+        .choice("route_merge", [](S& s) -> RouteMerge& { return s.engine.route_merge; },
+                std::vector<std::pair<std::string, RouteMerge>>{
+                    {"refined", RouteMerge::Refined}, {"flagged", RouteMerge::Flagged}, {"input", RouteMerge::Input}},
+                "which route points a step hands on: refined (the paper), flagged, input (speed-only ablation)")
+        .integer("expect_beams", [](S& s) -> int& { return s.engine.expect_beams; }, 0, kMaxExpectBeams,
+                 "A1 = mean refinement over the K most probable decision prefixes (0: greedy; not in the paper)")
+        .choice("polish", [](S& s) -> PolishMode& { return s.engine.polish; },
+                std::vector<std::pair<std::string, PolishMode>>{{"on", PolishMode::On},
+                                                                 {"off", PolishMode::Off},
+                                                                 {"route", PolishMode::Route},
+                                                                 {"speed", PolishMode::Speed}},
+                "end each critic step with the model's polish adaptor, when it has one (not in the paper)")
+        .choice("standing_history", &S::standing_history, {"dataset", "known"},
+                "past speeds after more than kStillGrace s of standing: unknown as in the dataset, or known")
+        .integer("plan_every", &S::plan_every, 1, 20, "run the engine every N agent steps (2: 10 Hz)")
+        .choice("creep", &S::creep, on_off, "the controller's deadlock creep")
+        .number("speed", &S::speed, 0.0, 1e3, "cap on the driven speed, m/s (default none)");
+    return d;
+  }
+};
+
 class ModelAgent : public Agent {
  public:
   explicit ModelAgent(bool critic_agent) : critic_agent_(critic_agent) {}
   std::string name() const override { return critic_agent_ ? "criticvla" : "stage1"; }
 
+  const SettingsSchema& settings_schema() const override { return ModelAgentSettings::decl(critic_agent_).schema(); }
+
   Status setup(const AgentContext& ctx) override {
     const std::string me = name();
-    static const char* known[] = {"model",       "mode",          "steps",       "noise",      "noise_seed",
-                                  "decode",      "kv_cache",      "max_text",    "gate",       "risk_margin",
-                                  "action_margin", "speed_merge", "route_merge", "plan_every", "creep",      "speed",
-                                  "checkpoint",  "checkpoint_epoch", "expect_beams", "standing_history", "polish", "model_digest"};
-    std::map<std::string, std::string> engine_keys;
-    for (const auto& [k, v] : ctx.settings) {
-      if (std::find_if(std::begin(known), std::end(known), [&](const char* n) { return k == n; }) == std::end(known))
-        return Status::error(fmt::format("{}: unknown setting agent.{} (known: {})", me, k, fmt::join(known, ", ")));
-      if (k != "model" && k != "checkpoint" && k != "checkpoint_epoch" && k != "plan_every" && k != "creep" &&
-          k != "speed" && k != "standing_history" && k != "model_digest")
-        engine_keys[k] = v;
-    }
-    if (!engine_keys.count("mode")) engine_keys["mode"] = critic_agent_ ? "critic" : "stage1";
-    if (!critic_agent_ && engine_keys["mode"] != "stage1")
-      return Status::error(fmt::format("stage1: agent.mode={} is not allowed (the stage1 agent runs Stage-1 only; "
-                                       "use --agent criticvla)", engine_keys["mode"]));
-    auto s = EngineSettings::from_map(engine_keys);
-    if (!s) return Status::error(me + ": " + s.message());
-    settings_ = *s;
-
-    plan_every_ = 2;
-    if (auto it = ctx.settings.find("plan_every"); it != ctx.settings.end()) {
-      char* end = nullptr;
-      long v = std::strtol(it->second.c_str(), &end, 10);
-      if (end == it->second.c_str() || *end || v < 1 || v > 20)
-        return Status::error(fmt::format("{}: agent.plan_every: '{}' is not an integer in [1, 20]", me, it->second));
-      plan_every_ = static_cast<int>(v);
-    }
-    speed_cap_ = 1e9;
-    if (auto it = ctx.settings.find("speed"); it != ctx.settings.end()) {
-      char* end = nullptr;
-      double v = std::strtod(it->second.c_str(), &end);
-      if (end == it->second.c_str() || *end || !(v >= 0) || !std::isfinite(v))
-        return Status::error(fmt::format("{}: agent.speed: '{}' is not a speed >= 0 (m/s)", me, it->second));
-      speed_cap_ = v;
-    }
-    bool standing_known = false;
-    if (auto it = ctx.settings.find("standing_history"); it != ctx.settings.end()) {
-      if (it->second != "dataset" && it->second != "known")
-        return Status::error(fmt::format("{}: agent.standing_history: expected dataset or known, got '{}'", me, it->second));
-      standing_known = it->second == "known";
-    }
-    // Why the default hides them: a critic trained on the dataset's presentation met "known, no
-    // motion" only in closed loop (PastSpeeds).
+    auto read = ModelAgentSettings::decl(critic_agent_).read(ctx.settings);
+    if (!read) return Status::error(me + ": " + read.message());
+    const ModelAgentSettings& a = *read;
+    settings_ = a.engine;
+    if (!critic_agent_) settings_.mode = CriticMode::None;
+    if (a.max_text) settings_.max_text_tokens = *a.max_text;
+    // 0 refinement steps is Stage-1 alone (the first row of the paper's steps ablation).
+    if (settings_.refine_steps == 0) settings_.mode = CriticMode::None, settings_.refine_steps = 1;
+    plan_every_ = a.plan_every;
+    speed_cap_ = a.speed ? *a.speed : 1e9;
+    const bool standing_known = a.standing_history == "known";
     past_ = PastSpeeds(standing_known);
     ControllerConfig cc;
-    if (auto it = ctx.settings.find("creep"); it != ctx.settings.end()) {
-      if (it->second != "on" && it->second != "off")
-        return Status::error(fmt::format("{}: agent.creep: expected on or off, got '{}'", me, it->second));
-      cc.creep = it->second == "on";
-    }
+    cc.creep = a.creep;
     controller_ = PlanController(cc);
 
     auto resolved = model_checkpoint_path(ctx.settings);
@@ -111,9 +154,9 @@ class ModelAgent : public Agent {
     // checkpoint replaced after planning cannot drive records filed under the old one.
     auto digest = file_digest(path);
     if (!digest) return Status::error(me + ": agent.model " + digest.message());
-    if (auto it = ctx.settings.find("model_digest"); it != ctx.settings.end() && it->second != *digest)
+    if (!a.model_digest.empty() && a.model_digest != *digest)
       return Status::error(fmt::format("{}: agent.model_digest: checkpoint {} is {}, not {} (it changed since the "
-                                       "campaign was planned)", me, path, *digest, it->second));
+                                       "campaign was planned)", me, path, *digest, a.model_digest));
     model_digest_ = *digest;
     CheckpointMeta meta;
     auto e = Engine::load(path, nullptr, &meta);
@@ -258,6 +301,19 @@ Status pin_model(const std::string& agent, std::map<std::string, std::string>* s
   if (!added && it->second != *digest)
     return Status::error(fmt::format("{}={} but checkpoint {} is {}", kModelDigestKey, it->second, *path, *digest));
   return Status::ok();
+}
+
+std::vector<std::string> setting_departures(const std::string& agent, const std::map<std::string, std::string>& settings) {
+  std::vector<std::string> out;
+  if (agent != "stage1" && agent != "criticvla") return out;
+  // The paper's value of each setting that is not in the paper (the engine's defaults).
+  static const std::map<std::string, std::string> paper = {
+      {"agent.gate", "off"},           {"agent.risk_margin", "0"},      {"agent.action_margin", "0"},
+      {"agent.speed_merge", "refined"}, {"agent.route_merge", "refined"}, {"agent.expect_beams", "0"},
+      {"agent.polish", "off"}};
+  for (const auto& [k, v] : settings)
+    if (auto it = paper.find(k); it != paper.end() && it->second != v) out.push_back(k + "=" + v);
+  return out;
 }
 
 Result<std::string> default_model_path() {

@@ -58,6 +58,7 @@
 #pragma once
 #include <map>
 #include <string>
+#include <vector>
 
 #include "core/status.h"
 
@@ -89,5 +90,11 @@ inline constexpr const char* kModelDigestKey = "agent.model_digest";
 // name the weights and not only their path; a digest already there must match it. Other agents:
 // nothing. The campaign catalogue calls it for every variant (Catalog::pin).
 Status pin_model(const std::string& agent, std::map<std::string, std::string>* settings);
+
+// The ways a model agent's settings (full keys, canonical text as check_settings gives them) make
+// its method differ from the paper's, one "agent.KEY=VALUE" each: the risk gate, logit margins,
+// merges, expected beams, the polish adaptor. Empty for the paper's method and its ablations
+// (refinement steps, noise sigma, the implicit critic) and for other agents.
+std::vector<std::string> setting_departures(const std::string& agent, const std::map<std::string, std::string>& settings);
 
 }  // namespace cvla::model

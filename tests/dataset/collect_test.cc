@@ -204,12 +204,12 @@ TEST(Collect, SettingErrorsAreOneLineBeforeTheRouteRuns) {
   job.agent = "cruise";
   expect_error(job, "collection needs the privileged expert agent, not 'cruise'");
   job = collect_job(dir, 50, "0", "");
-  expect_error(job, "sim.collect.every: '0' is not an integer in [1, 1000]");
+  expect_error(job, "sim.collect.every: 0 is outside [1, 1000]");
   job = collect_job(dir, 50, "", "-1");
-  expect_error(job, "sim.collect.perturb: '-1' is not a rate in [0, 5] per second");
+  expect_error(job, "sim.collect.perturb: -1 is outside [0, 5]");
   job = collect_job(dir, 50, "", "");
   job.settings["sim.collect.nope"] = "1";
-  expect_error(job, "unknown setting 'sim.collect.nope'");
+  expect_error(job, "sim.collect.nope: unknown setting of the world");
   job = collect_job(dir, 50, "", "");
   job.settings.erase("sim.collect.dir");
   job.settings["sim.collect.every"] = "5";

@@ -297,7 +297,7 @@ TEST(EngineSettings, FromMap) {
   auto bad_route = EngineSettings::from_map({{"route_merge", "sideways"}});
   ASSERT_FALSE(bad_route);
   EXPECT_NE(bad_route.message().find("route_merge=sideways: expected refined, flagged or input"), std::string::npos);
-  EXPECT_EQ(EngineSettings{}.polish, PolishMode::On);
+  EXPECT_EQ(EngineSettings{}.polish, PolishMode::Off);  // the paper has none
   EXPECT_EQ(EngineSettings::from_map({{"polish", "off"}})->polish, PolishMode::Off);
   EXPECT_EQ(EngineSettings::from_map({{"polish", "on"}})->polish, PolishMode::On);
   EXPECT_EQ(EngineSettings::from_map({{"polish", "route"}})->polish, PolishMode::Route);

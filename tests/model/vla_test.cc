@@ -867,7 +867,9 @@ TEST(Model, PolishStartsUnchangedAndMovesOnlyTheRefinedPlan) {
   EXPECT_EQ(e->parameter_counts().stage1, counts.stage1);
   ASSERT_TRUE(e->impl().set_polish_targets(4));  // the same: nothing to do
   EXPECT_EQ(e->impl().set_polish_targets(2).message(), "the model already has a polish adaptor reading 4 target points");
-  auto after = e->infer(bend, EngineSettings{});
+  EngineSettings on;  // the adaptor runs only when asked for (the paper has none)
+  on.polish = PolishMode::On;
+  auto after = e->infer(bend, on);
   ASSERT_TRUE(after);
   EXPECT_TRUE(plans_equal(before->refined[0], after->refined[0]));
   EXPECT_EQ(before->critique(), after->critique());
@@ -878,7 +880,7 @@ TEST(Model, PolishStartsUnchangedAndMovesOnlyTheRefinedPlan) {
     for (auto* mlp : {&m.critic_->polish_route, &m.critic_->polish_speed})
       for (auto& p : (*mlp)->parameters()) p.normal_(0.0, 0.3);
   }
-  auto moved = e->infer(bend, EngineSettings{}), straight = e->infer(f, EngineSettings{});
+  auto moved = e->infer(bend, on), straight = e->infer(f, on);
   ASSERT_TRUE(moved && straight);
   EXPECT_TRUE(plans_equal(before->rough, moved->rough));    // Stage-1 does not read it
   EXPECT_TRUE(plans_equal(moved->rough, straight->rough));  // nor the far targets
@@ -918,14 +920,14 @@ TEST(Model, PolishStartsUnchangedAndMovesOnlyTheRefinedPlan) {
   std::string text;
   bool wf = false;
   int steps = 0, tokens = 0;
-  EXPECT_THROW(e->impl().critic_step(ctx, a0, EngineSettings{}, &text, &wf, &steps, &tokens), std::exception);
+  EXPECT_THROW(e->impl().critic_step(ctx, a0, on, &text, &wf, &steps, &tokens), std::exception);
 
   std::string path = tmp_path("polish");
   ASSERT_TRUE(e->save(path, {}));
   auto l2 = Engine::load(path);
   ASSERT_TRUE(l2) << l2.message();
   EXPECT_EQ(l2->config().polish_targets, 4);
-  auto again = l2->infer(bend, EngineSettings{});
+  auto again = l2->infer(bend, on);
   ASSERT_TRUE(again);
   EXPECT_TRUE(plans_equal(moved->refined[0], again->refined[0]));
   ModelConfig plain = small_config();

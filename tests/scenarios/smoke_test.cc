@@ -235,7 +235,7 @@ TEST(SmokeSuite, BadInputIsAOneLineError) {
   job.settings = {{"sim.warp", "9"}};
   r = run_route_job(job);
   ASSERT_FALSE(r.is_ok());
-  EXPECT_NE(r.message().find("unknown setting 'sim.warp'"), std::string::npos);
+  EXPECT_NE(r.message().find("sim.warp: unknown setting of the world"), std::string::npos) << r.message();
   for (const auto& msg : {r.message()}) EXPECT_EQ(msg.find('\n'), std::string::npos);
 }
 

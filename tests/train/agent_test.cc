@@ -147,10 +147,10 @@ TEST(ModelAgents, SetupErrorsAreOneLine) {
   EXPECT_NE(r.err.find("stage1: agent.model /nonexistent.ckpt: no such checkpoint file"), std::string::npos) << r.err;
   CliRun m = run_cli("route run --suite smoke --route 0 --agent stage1 --set agent.model=x --set agent.mode=critic");
   EXPECT_EQ(m.code, 2);
-  EXPECT_NE(m.err.find("agent.mode=critic is not allowed"), std::string::npos) << m.err;
+  EXPECT_NE(m.err.find("agent.mode: 'critic' is not one of stage1"), std::string::npos) << m.err;
   CliRun u = run_cli("route run --suite smoke --route 0 --agent criticvla --set agent.bogus=1");
   EXPECT_EQ(u.code, 2);
-  EXPECT_NE(u.err.find("criticvla: unknown setting agent.bogus"), std::string::npos) << u.err;
+  EXPECT_NE(u.err.find("agent.bogus: unknown setting of agent 'criticvla'"), std::string::npos) << u.err;
 }
 
 TEST(TrainCli, Stage1TrainsResumesAndEvalPrintsAllSections) {
@@ -249,7 +249,7 @@ TEST(TrainCli, Stage1TrainsResumesAndEvalPrintsAllSections) {
   CliRun dhb = run_cli("route run --suite smoke --route 0 --agent criticvla --seed 1 --set agent.model=" + dir +
                        "/s2h/last.ckpt --set sim.max_ticks=40 --set agent.standing_history=sometimes");
   EXPECT_EQ(dhb.code, 2);
-  EXPECT_NE(dhb.err.find("agent.standing_history: expected dataset or known, got 'sometimes'"), std::string::npos)
+  EXPECT_NE(dhb.err.find("agent.standing_history: 'sometimes' is not one of dataset, known"), std::string::npos)
       << dhb.err;
   CliRun eh = run_cli("eval open-loop --data synthetic:36 --model " + dir + "/s2h/last.ckpt --json");
   EXPECT_EQ(eh.code, 0) << eh.err;
@@ -291,7 +291,7 @@ TEST(TrainCli, Stage1TrainsResumesAndEvalPrintsAllSections) {
                         "/pol/last.ckpt --set agent.plan_every=4 --set sim.max_ticks=40 --set agent.polish=" + polish);
     EXPECT_EQ(dp.code, 0) << polish << ": " << dp.err;
   }
-  CliRun ep = run_cli("eval open-loop --data synthetic:36 --model " + dir + "/pol/last.ckpt --json");
+  CliRun ep = run_cli("eval open-loop --data synthetic:36 --model " + dir + "/pol/last.ckpt --json --polish on");
   EXPECT_EQ(ep.code, 0) << ep.err;
   CliRun epr = run_cli("eval open-loop --data synthetic:36 --model " + dir + "/pol/last.ckpt --json --polish route");
   EXPECT_EQ(epr.code, 0) << epr.err;
@@ -322,7 +322,7 @@ TEST(TrainCli, Stage1TrainsResumesAndEvalPrintsAllSections) {
   CliRun bad_polish = run_cli("route run --suite smoke --route 0 --agent criticvla --set agent.model=" + dir +
                               "/pol/last.ckpt --set sim.max_ticks=20 --set agent.polish=maybe");
   EXPECT_EQ(bad_polish.code, 2);
-  EXPECT_NE(bad_polish.err.find("polish=maybe: expected on, off, route or speed"), std::string::npos) << bad_polish.err;
+  EXPECT_NE(bad_polish.err.find("agent.polish: 'maybe' is not one of on, off, route, speed"), std::string::npos) << bad_polish.err;
   CliRun bad_beta = run_cli("train stage2 --data synthetic:36 --init " + dir + "/last.ckpt --out " + dir +
                             "/s2x --smooth-l1-beta 0");
   EXPECT_EQ(bad_beta.code, 2);
@@ -445,13 +445,13 @@ TEST(TrainCli, Stage1TrainsResumesAndEvalPrintsAllSections) {
   EXPECT_EQ(erb.err, "criticvla: --route-merge sideways: expected refined, flagged or input\n");
   CliRun drm = run_cli(drive + "--set agent.model=" + dir + "/s2/last.ckpt --set agent.route_merge=sideways");
   EXPECT_EQ(drm.code, 2);
-  EXPECT_NE(drm.err.find("route_merge=sideways: expected refined, flagged or input"), std::string::npos) << drm.err;
+  EXPECT_NE(drm.err.find("agent.route_merge: 'sideways' is not one of refined, flagged, input"), std::string::npos) << drm.err;
   CliRun esb = run_cli("eval open-loop --data synthetic:36 --model " + dir + "/s2/last.ckpt --speed-merge fastest");
   EXPECT_EQ(esb.code, 2);
   EXPECT_EQ(esb.err, "criticvla: --speed-merge fastest: expected refined, slower or input\n");
   CliRun dsm = run_cli(drive + "--set agent.model=" + dir + "/s2/last.ckpt --set agent.speed_merge=fastest");
   EXPECT_EQ(dsm.code, 2);
-  EXPECT_NE(dsm.err.find("speed_merge=fastest: expected refined, slower or input"), std::string::npos) << dsm.err;
+  EXPECT_NE(dsm.err.find("agent.speed_merge: 'fastest' is not one of refined, slower, input"), std::string::npos) << dsm.err;
   EXPECT_EQ(run_cli(drive + "--set agent.model=" + dir + "/s2/last.ckpt --set agent.speed_merge=slower").code, 0);
   CliRun ej = run_cli("eval open-loop --data synthetic:36 --model " + dir + "/last.ckpt --json");
   ASSERT_EQ(ej.code, 0) << ej.err;

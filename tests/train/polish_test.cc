@@ -144,9 +144,10 @@ TEST(Polish, DropPolishGivesTheUnpolishedStep) {
   criticdrive::TrainSample smp;
   ASSERT_TRUE(src.read(1, &smp));
   const SensorFrame f = sensor_frame_of(smp);
-  model::EngineSettings off;
+  model::EngineSettings on, off;
+  on.polish = model::PolishMode::On;
   off.polish = model::PolishMode::Off;
-  auto polished = e->infer(f, {}), unpolished = e->infer(f, off);
+  auto polished = e->infer(f, on), unpolished = e->infer(f, off);
   ASSERT_TRUE(polished && unpolished);
   ASSERT_TRUE(e->impl().drop_polish());
   EXPECT_EQ(e->config().polish_targets, 0);
