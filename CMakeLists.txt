@@ -94,10 +94,14 @@ function(cvla_tests module)
     target_compile_definitions(test_${module} PRIVATE
       CVLA_BINARY="$<TARGET_FILE:criticvla>" CVLA_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
     if(module STREQUAL "apps" OR module STREQUAL "coordinator" OR module STREQUAL "web" OR module STREQUAL "dataset"
-       OR module STREQUAL "train")
+       OR module STREQUAL "train" OR module STREQUAL "slurm")
       add_dependencies(test_${module} criticvla)  # these tests start the binary
     endif()
-    gtest_discover_tests(test_${module} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
+    set(props TIMEOUT 600)
+    if(module STREQUAL "slurm")
+      list(APPEND props LABELS slurm)  # ctest -L slurm: each starts its own one-node Slurm cluster
+    endif()
+    gtest_discover_tests(test_${module} DISCOVERY_TIMEOUT 60 PROPERTIES ${props})
   endif()
 endfunction()
 cvla_tests(core cvla_core)
@@ -112,4 +116,5 @@ cvla_tests(coordinator cvla_coordinator cvla_worker cvla_results cvla_scenarios 
   cvla_core)
 cvla_tests(web cvla_web cvla_results cvla_core)
 cvla_tests(apps cvla_core)
+cvla_tests(slurm cvla_results cvla_core)
 

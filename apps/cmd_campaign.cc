@@ -7,6 +7,7 @@
 // catalog, the record check and the "Failed - Simulation crashed" record.
 #include <fmt/format.h>
 
+#include <cstdlib>
 #include <filesystem>
 #include <iostream>
 #include <sstream>
@@ -202,14 +203,22 @@ void add_campaign_commands(CLI::App& app) {
     c->add_option("--connect", lo->l.connect, "The coordinator's endpoint as workers see it, e.g. tcp://head:5555")
         ->required();
     c->add_option("--workers", lo->l.workers, "Workers to start (default: min(jobs, 32))")->check(CLI::Range(1, 100000));
-    c->add_option("--exe", lo->l.exe, "criticvla on the workers' machines");
+    if (slurm) lo->l.exe = self_exe();  // a node finds the same binary (and its shipped model) by this path
+    c->add_option("--exe", lo->l.exe,
+                  slurm ? "criticvla on the nodes (default: this binary's absolute path)" : "criticvla in the image");
     c->add_option("--idle-exit", lo->l.idle_exit_s, "A worker exits after this many seconds without a coordinator");
     if (slurm) {
       c->add_option("--curve-secret", lo->l.curve_secret, "CURVE: the worker secret key file on the nodes");
       c->add_option("--curve-server", lo->l.curve_server, "CURVE: the coordinator's public key file on the nodes");
       c->add_option("--partition", lo->l.partition, "Slurm partition");
-      c->add_option("--time", lo->l.time_limit, "Slurm time limit per array task");
+      c->add_option("--time", lo->l.time_limit,
+                    "Slurm time limit per array task (default: ceil(jobs / workers) x job_timeout_s + 10 min)");
       c->add_option("--mem", lo->l.mem, "Slurm memory per array task");
+      c->add_option("--max-running", lo->l.max_running, "At most this many array tasks at once (--array=0-N%M)")
+          ->check(CLI::Range(1, 100000));
+      c->add_option("--chdir", lo->l.workdir,
+                    "The tasks' working folder, where relative paths in the spec's settings resolve (default: this one)");
+      c->add_option("--log-dir", lo->l.log_dir, "One log per array task here (default: the --chdir folder)");
     } else {
       c->add_option("--image", lo->l.image, "Container image with criticvla");
       c->add_option("--namespace", lo->l.k8s_namespace, "Kubernetes namespace");
@@ -223,7 +232,24 @@ void add_campaign_commands(CLI::App& app) {
         return fail(kExitBadInput, "--connect " + lo->l.connect + ": remote workers need a tcp:// endpoint");
       if (slurm && lo->l.curve_secret.empty() != lo->l.curve_server.empty())
         return fail(kExitBadInput, "--curve-secret and --curve-server go together");
-      std::cout << (slurm ? slurm_script(*spec, lo->l) : k8s_manifest(*spec, lo->l));
+      if (!slurm) {
+        std::cout << k8s_manifest(*spec, lo->l);
+        return;
+      }
+      // Absolute paths: a task starts in --chdir on some node, not where this command ran.
+      LauncherOptions l = lo->l;
+      std::error_code ec;
+      auto absolute = [&](const std::string& p) { return p.empty() ? p : fs::absolute(p, ec).lexically_normal().string(); };
+      if (l.exe.find('/') != std::string::npos) l.exe = absolute(l.exe);
+      l.workdir = absolute(l.workdir.empty() ? fs::current_path(ec).string() : l.workdir);
+      l.log_dir = absolute(l.log_dir);
+      if (const char* h = std::getenv("SUMO_HOME"); h && *h) l.sumo_home = absolute(h);
+      if (const char* m = std::getenv("CRITICVLA_MODEL"); m && *m) l.model = absolute(m);
+      for (const std::string* p : {&l.workdir, &l.log_dir})
+        if (p->find_first_of(" \t\n'\"") != std::string::npos)
+          return fail(kExitBadInput, (p == &l.workdir ? "--chdir " : "--log-dir ") + *p +
+                                         ": sbatch directives take no spaces or quotes");
+      std::cout << slurm_script(*spec, l);
     });
   };
   add_launch("slurm", "Print a Slurm job-array script that starts workers for this campaign", true);

@@ -16,7 +16,11 @@ PKGS=(
   libhdf5-dev
   libgtest-dev libgmock-dev googletest libbenchmark-dev
   sqlite3
+  slurm-wlm slurmctld slurmd slurm-client munge
 )
+# kubectl for the offline check of `campaign k8s` (tests/slurm): Debian's kubernetes-client, unless a
+# kubectl is installed already (another package's kubectl would conflict with it).
+command -v kubectl >/dev/null 2>&1 || PKGS+=(kubernetes-client)
 
 missing=()
 for p in "${PKGS[@]}"; do

@@ -223,8 +223,12 @@ TEST(Launchers, SlurmAndK8sTextStartWorkers) {
   EXPECT_EQ(sl.rfind("#!/bin/bash\n", 0), 0u);
   EXPECT_NE(sl.find("#SBATCH --array=0-7\n"), std::string::npos);
   EXPECT_NE(sl.find("#SBATCH --job-name=cvla-t\n"), std::string::npos);
-  EXPECT_NE(sl.find("worker --connect 'tcp://head.example:5555'"), std::string::npos);
-  EXPECT_NE(sl.find("--curve-secret '/keys/worker.secret' --curve-server '/keys/coordinator.pub'"), std::string::npos);
+  EXPECT_NE(sl.find("worker=(criticvla worker --connect tcp://head.example:5555 --idle-exit 900 "
+                    "--curve-secret /keys/worker.secret --curve-server /keys/coordinator.pub)\n"),
+            std::string::npos)
+      << sl;
+  EXPECT_NE(sl.find("#SBATCH --cpus-per-task=1\n"), std::string::npos);
+  EXPECT_NE(sl.find("#SBATCH --time=" + slurm_time_limit(*s, 8) + "\n"), std::string::npos);
   o.curve_k8s_secret = "cvla-keys";
   std::string k = k8s_manifest(*s, o);
   EXPECT_NE(k.find("kind: Deployment\n"), std::string::npos);
@@ -233,6 +237,21 @@ TEST(Launchers, SlurmAndK8sTextStartWorkers) {
   EXPECT_NE(k.find("secretName: cvla-keys"), std::string::npos);
   o.workers = 0;  // default: min(jobs, 32)
   EXPECT_NE(slurm_script(*s, o).find("--array=0-31\n"), std::string::npos);
+  o.exe = "/opt/it's here/criticvla";  // quoted for bash
+  EXPECT_NE(slurm_script(*s, o).find("worker=('/opt/it'\\''s here/criticvla' worker"), std::string::npos);
+}
+
+TEST(Launchers, SlurmTimeLimitIsTheEvenShareOfJobsAtTheirTimeLimitPlusTenMinutes) {
+  auto s = parse(std::string(kBase) + "job_timeout_s = 300\n[sweep]\nspeed = [6, 8]\n");
+  ASSERT_TRUE(s);
+  int jobs = planned_jobs(*s);
+  ASSERT_EQ(jobs, 2 * 2 * 26);
+  EXPECT_EQ(slurm_time_limit(*s, 1), "08:50:00");   // 104 jobs x 5 min + 10 min, on one worker
+  EXPECT_EQ(slurm_time_limit(*s, 32), "00:30:00");  // 4 jobs each (ceil 104 / 32)
+  EXPECT_EQ(slurm_time_limit(*s, jobs), "00:15:00");      // one job each
+  EXPECT_EQ(slurm_time_limit(*s, jobs * 10), "00:15:00");  // more workers than jobs
+  s->job_timeout_s = 86400;
+  EXPECT_EQ(slurm_time_limit(*s, jobs), "1-00:10:00");
 }
 
 }  // namespace
