@@ -133,6 +133,62 @@ start_failed() {  # start_failed WHY: stop what started, keep nothing, one line
   die "$why"
 }
 
+# Writes slurm.conf for $PORT, starts slurmctld and slurmd, waits for the node to be idle; on
+# failure prints why (one line) and returns 1, leaving the daemons to the caller.
+launch_slurm() {
+  cat >"$DIR/slurm.conf" <<EOF
+# One-node cluster made by scripts/slurm_local.sh in $DIR
+ClusterName=cvlalocal
+SlurmctldHost=$host(127.0.0.1)
+SlurmctldPort=$PORT
+SlurmdPort=$((PORT + 1))
+SlurmUser=root
+SlurmdUser=root
+AuthType=auth/munge
+CredType=cred/munge
+AuthInfo=socket=$DIR/munge/munge.socket
+StateSaveLocation=$DIR/ctld
+SlurmdSpoolDir=$DIR/spool/%n
+SlurmctldPidFile=$DIR/slurmctld.pid
+SlurmdPidFile=$DIR/slurmd.pid
+SlurmctldLogFile=$DIR/log/slurmctld.log
+SlurmdLogFile=$DIR/log/slurmd.log
+SlurmctldDebug=info
+SlurmdDebug=info
+ProctrackType=proctrack/linuxproc
+TaskPlugin=task/none
+JobAcctGatherType=jobacct_gather/none
+AccountingStorageType=accounting_storage/none
+JobCompType=jobcomp/none
+MpiDefault=none
+SchedulerType=sched/builtin
+SelectType=select/cons_tres
+SelectTypeParameters=CR_CPU
+ReturnToService=2
+MaxArraySize=100001
+KillWait=5
+MinJobAge=60
+SlurmdTimeout=60
+InactiveLimit=0
+NodeName=$node NodeHostname=$host NodeAddr=127.0.0.1 CPUs=$cpus SocketsPerBoard=$sockets CoresPerSocket=$cores ThreadsPerCore=$threads RealMemory=$mem State=UNKNOWN
+PartitionName=local Nodes=$node Default=YES MaxTime=INFINITE State=UP
+EOF
+  slurmctld -f "$DIR/slurm.conf" >>"$DIR/log/slurmctld.out" 2>&1 || { echo "slurmctld did not start: $(tail -n 1 "$DIR/log/slurmctld.log" 2>/dev/null)"; return 1; }
+  slurmd -f "$DIR/slurm.conf" -N "$node" >>"$DIR/log/slurmd.out" 2>&1 || { echo "slurmd did not start: $(tail -n 1 "$DIR/log/slurmd.log" 2>/dev/null)"; return 1; }
+  local state="" end=$((SECONDS + ${CVLA_SLURM_START_TIMEOUT:-60})) d i
+  while [ $SECONDS -lt $end ]; do
+    for d in slurmctld slurmd; do
+      for i in $(seq 1 20); do [ -s "$DIR/$d.pid" ] && break; sleep 0.1; done
+      alive "$(pid_of $d)" || { echo "$d exited: $(grep -iE 'error|fatal' "$DIR/log/$d.log" 2>/dev/null | tail -n 1)"; return 1; }
+    done
+    state=$(sinfo -h -n "$node" -o %T 2>/dev/null)
+    [ "$state" = idle ] && return 0
+    sleep 0.5
+  done
+  echo "node $node is '${state:-unknown}', not idle, after ${CVLA_SLURM_START_TIMEOUT:-60} s: $(grep -iE 'error|fatal' "$DIR/log/slurmd.log" "$DIR/log/slurmctld.log" 2>/dev/null | tail -n 1)"
+  return 1
+}
+
 do_start() {
   local dir="" watch=""
   while [ $# -gt 0 ]; do
@@ -172,7 +228,7 @@ do_start() {
   [ -S "$DIR/munge/munge.socket" ] || start_failed "munged made no socket: $(tail -n 1 "$DIR/log/munged.log")"
 
   # slurm.conf: this machine as one node, as slurmd itself measures it.
-  local hw node host cpus sockets cores threads mem
+  local hw cpus sockets cores threads mem p
   hw=$(slurmd -C 2>/dev/null | head -n 1)
   [ -n "$hw" ] || start_failed "slurmd -C printed nothing"
   field() { echo "$hw" | tr ' ' '\n' | sed -n "s/^$1=//p"; }
@@ -180,47 +236,6 @@ do_start() {
   threads=$(field ThreadsPerCore); mem=$(field RealMemory)
   host=$(hostname -s)
   node=cvla$(printf '%05d' $((RANDOM % 100000)))
-  pick_ports
-  cat >"$DIR/slurm.conf" <<EOF
-# One-node cluster made by scripts/slurm_local.sh in $DIR
-ClusterName=cvlalocal
-SlurmctldHost=$host(127.0.0.1)
-SlurmctldPort=$PORT
-SlurmdPort=$((PORT + 1))
-SlurmUser=root
-SlurmdUser=root
-AuthType=auth/munge
-CredType=cred/munge
-AuthInfo=socket=$DIR/munge/munge.socket
-StateSaveLocation=$DIR/ctld
-SlurmdSpoolDir=$DIR/spool/%n
-SlurmctldPidFile=$DIR/slurmctld.pid
-SlurmdPidFile=$DIR/slurmd.pid
-SlurmctldLogFile=$DIR/log/slurmctld.log
-SlurmdLogFile=$DIR/log/slurmd.log
-SlurmctldDebug=info
-SlurmdDebug=info
-ProctrackType=proctrack/linuxproc
-TaskPlugin=task/none
-JobAcctGatherType=jobacct_gather/none
-AccountingStorageType=accounting_storage/none
-JobCompType=jobcomp/none
-MpiDefault=none
-SchedulerType=sched/builtin
-SelectType=select/cons_tres
-SelectTypeParameters=CR_CPU
-ReturnToService=2
-MaxArraySize=100001
-KillWait=5
-MinJobAge=60
-SlurmdTimeout=60
-InactiveLimit=0
-NodeName=$node NodeHostname=$host NodeAddr=127.0.0.1 CPUs=$cpus SocketsPerBoard=$sockets CoresPerSocket=$cores ThreadsPerCore=$threads RealMemory=$mem State=UNKNOWN
-PartitionName=local Nodes=$node Default=YES MaxTime=INFINITE State=UP
-EOF
-  slurmctld -f "$DIR/slurm.conf" >>"$DIR/log/slurmctld.out" 2>&1 || start_failed "slurmctld did not start: $(tail -n 1 "$DIR/log/slurmctld.log" 2>/dev/null)"
-  slurmd -f "$DIR/slurm.conf" -N "$node" >>"$DIR/log/slurmd.out" 2>&1 || start_failed "slurmd did not start: $(tail -n 1 "$DIR/log/slurmd.log" 2>/dev/null)"
-
   local self
   self=$(readlink -f "$0")
   if [ -n "$watch" ]; then  # stops the cluster when $watch ends
@@ -232,17 +247,22 @@ EOF
     echo $! >"$DIR/watch.pid"
   fi
 
-  local state="" end=$((SECONDS + ${CVLA_SLURM_START_TIMEOUT:-60}))
-  while [ $SECONDS -lt $end ]; do
-    for d in slurmctld slurmd; do
-      for i in $(seq 1 20); do [ -s "$DIR/$d.pid" ] && break; sleep 0.1; done
-      alive "$(pid_of $d)" || start_failed "$d exited: $(grep -iE 'error|fatal' "$DIR/log/$d.log" 2>/dev/null | tail -n 1)"
+  # Two clusters picking the same free port at once: the loser tries other ports.
+  local attempt why
+  for attempt in 1 2 3 4 5; do
+    pick_ports
+    why=$(launch_slurm) && break
+    case $why in
+      *"Address already in use"*) [ -z "${CVLA_SLURM_PORT:-}" ] && [ $attempt -lt 5 ] || start_failed "$why" ;;
+      *) start_failed "$why" ;;
+    esac
+    for d in slurmd slurmctld; do
+      p=$(pid_of $d)
+      alive "$p" && kill -KILL "$p" 2>/dev/null && wait_gone 5 "$p"
+      rm -f "$DIR/$d.pid"
     done
-    state=$(sinfo -h -n "$node" -o %T 2>/dev/null)
-    [ "$state" = idle ] && break
-    sleep 0.5
+    rm -rf "$DIR/ctld" "$DIR/spool" && mkdir -p "$DIR/ctld" "$DIR/spool"
   done
-  [ "$state" = idle ] || start_failed "node $node is '${state:-unknown}', not idle, after ${CVLA_SLURM_START_TIMEOUT:-60} s: $(grep -iE 'error|fatal' "$DIR/log/slurmd.log" "$DIR/log/slurmctld.log" 2>/dev/null | tail -n 1)"
   echo "slurm_local: node $node ($cpus CPUs, $mem MB) idle; slurmctld port $PORT; state in $DIR" >&2
   echo "export SLURM_CONF=$DIR/slurm.conf"
 }
