@@ -167,7 +167,7 @@ SelectTypeParameters=CR_CPU
 ReturnToService=2
 MaxArraySize=100001
 KillWait=5
-MinJobAge=60
+MinJobAge=900
 SlurmdTimeout=60
 InactiveLimit=0
 NodeName=$node NodeHostname=$host NodeAddr=127.0.0.1 CPUs=$cpus SocketsPerBoard=$sockets CoresPerSocket=$cores ThreadsPerCore=$threads RealMemory=$mem State=UNKNOWN

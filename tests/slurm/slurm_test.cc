@@ -13,12 +13,15 @@
 #include <nlohmann/json.hpp>
 #include <regex>
 
+#include "tests/cli_run.h"
 #include "tests/coordinator/proc_util.h"
 
 namespace cvla {
 namespace {
 
 using testing::bound_endpoint;
+using testing::Ran;
+using testing::run_cmd;
 using testing::Proc;
 using testing::read_campaign;
 using testing::read_text;
@@ -37,22 +40,8 @@ std::string sh_quote(const std::string& s) {
   return out + "'";
 }
 
-// Runs `cmd` under /bin/sh; its stdout (stderr too with `2>&1` in cmd) and exit code.
-struct Ran {
-  int rc = -1;
-  std::string out;
-};
-Ran sh(const std::string& cmd) {
-  Ran r;
-  FILE* p = popen(cmd.c_str(), "r");
-  if (!p) return r;
-  char buf[4096];
-  size_t n;
-  while ((n = fread(buf, 1, sizeof buf, p)) > 0) r.out.append(buf, n);
-  int st = pclose(p);
-  r.rc = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
-  return r;
-}
+// Runs `cmd` under /bin/sh: its exit code and its stdout and stderr together.
+Ran sh(const std::string& cmd) { return run_cmd(cmd); }
 
 bool have(const std::string& prog) { return sh("command -v " + prog + " >/dev/null 2>&1 || test -x /usr/sbin/" + prog).rc == 0; }
 
@@ -82,19 +71,14 @@ class Slurm : public ::testing::Test {
     for (const char* p : {"munged", "slurmctld", "slurmd", "sbatch", "squeue", "scancel", "sinfo"})
       if (!have(p)) GTEST_SKIP() << "Slurm daemons cannot start here: " << p << " is not installed (scripts/install_deps.sh installs slurm-wlm and munge)";
     cluster_ = dir_ + "/cluster";
-    auto r = sh(sh_quote(kScript) + " start " + sh_quote(cluster_) + " --watch " + std::to_string(getpid()) + " 2>" +
-                sh_quote(dir_ + "/cluster.txt"));
-    std::string why = read_text(dir_ + "/cluster.txt");
-    if (r.rc != 0) {
-      cluster_.clear();
-      GTEST_SKIP() << "Slurm daemons cannot start here: " << why;
-    }
+    auto r = sh(sh_quote(kScript) + " start " + sh_quote(cluster_) + " --watch " + std::to_string(getpid()));
+    if (r.rc != 0) GTEST_SKIP() << "Slurm daemons cannot start here: " << r.out;
     started_ = true;
     setenv("SLURM_CONF", (cluster_ + "/slurm.conf").c_str(), 1);
   }
   void TearDown() override {
     if (started_) {
-      auto r = sh(sh_quote(kScript) + " stop " + sh_quote(cluster_) + " 2>&1");
+      auto r = sh(sh_quote(kScript) + " stop " + sh_quote(cluster_));
       EXPECT_EQ(r.rc, 0) << r.out;
       EXPECT_FALSE(fs::exists(cluster_)) << cluster_;
     }
@@ -106,13 +90,13 @@ class Slurm : public ::testing::Test {
                            const std::string& name = "w") {
     std::string file = dir_ + "/" + name + ".sbatch";
     auto r = sh("cd " + sh_quote(dir_) + " && " + sh_quote(kBin) + " campaign slurm " + sh_quote(spec) + " --connect " +
-                sh_quote(ep) + " " + args + " > " + sh_quote(file) + " 2>" + sh_quote(dir_ + "/slurm_cmd.txt"));
-    EXPECT_EQ(r.rc, 0) << read_text(dir_ + "/slurm_cmd.txt");
+                sh_quote(ep) + " " + args + " > " + sh_quote(file));
+    EXPECT_EQ(r.rc, 0) << read_text(file);
     return file;
   }
   // `sbatch FILE` from the test's folder; the array's job id ("" on failure).
   std::string submit(const std::string& file) {
-    auto r = sh("cd " + sh_quote(dir_) + " && sbatch " + sh_quote(file) + " 2>&1");
+    auto r = sh("cd " + sh_quote(dir_) + " && sbatch " + sh_quote(file));
     std::smatch m;
     EXPECT_EQ(r.rc, 0) << r.out;
     if (!std::regex_search(r.out, m, std::regex("Submitted batch job ([0-9]+)"))) {
@@ -122,11 +106,12 @@ class Slurm : public ::testing::Test {
     return m[1];
   }
   // The array's tasks squeue still lists (pending or running), one "ID_TASK STATE" per line.
-  std::string queued(const std::string& job) { return sh("squeue -h -r -j " + job + " -o '%i %T' 2>/dev/null").out; }
+  // (A job slurmctld has forgotten, MinJobAge after its end, is an error on stderr: not queued.)
+  std::string queued(const std::string& job) { return sh("(squeue -h -r -j " + job + " -o '%i %T' 2>/dev/null)").out; }
   // Each task's final state from slurmctld ("COMPLETED", "CANCELLED", ...), by task id.
   std::map<std::string, std::string> task_states(const std::string& job) {
     std::map<std::string, std::string> out;
-    std::string text = sh("scontrol -o show job " + job + " 2>/dev/null").out;
+    std::string text = sh("(scontrol -o show job " + job + " 2>/dev/null)").out;
     std::regex re("ArrayTaskId=([0-9]+) .*?JobState=([A-Z_]+)");
     for (std::sregex_iterator it(text.begin(), text.end(), re), end; it != end; ++it) out[(*it)[1]] = (*it)[2];
     return out;
@@ -270,7 +255,7 @@ TEST_F(Slurm, ScancelOfOneArrayTaskRequeuesItsJobAndTheCampaignCompletesWithEver
   ASSERT_TRUE(eventually(60, [&] { return read_text(dir_ + "/cvla-slurm-scancel-worker-" + job + "_1.log").find("job ") != std::string::npos; }))
       << logs(job);
   ASSERT_LT(read_campaign(db, "slurm_scancel").done, 26) << "the campaign finished before the scancel";
-  auto r = sh("scancel " + job + "_1 2>&1");
+  auto r = sh("scancel " + job + "_1");
   ASSERT_EQ(r.rc, 0) << r.out;
   ASSERT_TRUE(c.wait_for("worker " + victim + " lost", 120)) << c.output();
   ASSERT_EQ(c.wait(900), 0) << c.output() << logs(job);
@@ -322,6 +307,48 @@ TEST_F(Slurm, CoordinatorKilledAndResumedWhileTheArrayRunsWorkersReconnect) {
   expect_exactly_once(read_campaign(db, "slurm_restart"), 26);
 }
 
+std::vector<std::string> slurm_worker_argv(const std::string& sbatch);
+
+// What a node needs to find, by absolute path, wherever the script was written from: the binary
+// (relative --exe), the task folder and logs (--chdir, --log-dir), $CRITICVLA_MODEL and $SUMO_HOME.
+TEST(SlurmScript, NamesTheBinaryFolderLogsAndModelByAbsolutePath) {
+  std::string dir = fs::canonical(temp_dir("slurm-paths")).string();
+  fs::create_directories(dir + "/bin");
+  fs::create_directories(dir + "/run");
+  fs::copy_file(kSrc + "/campaigns/smoke_quick.toml", dir + "/run/quick.toml");
+  auto r = sh("cd " + sh_quote(dir + "/run") + " && CRITICVLA_MODEL=../m/x.ckpt SUMO_HOME=/opt/sumo " + sh_quote(kBin) +
+              " campaign slurm quick.toml --connect tcp://head:5555 --exe ../bin/criticvla --log-dir ../logs");
+  ASSERT_EQ(r.rc, 0) << r.out;
+  EXPECT_NE(r.out.find("#SBATCH --chdir=" + dir + "/run\n"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("#SBATCH --output=" + dir + "/logs/cvla-smoke-quick-worker-%A_%a.log\n"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("export CRITICVLA_MODEL=" + dir + "/m/x.ckpt\n"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("export SUMO_HOME=${SUMO_HOME:-/opt/sumo}\n"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("#SBATCH --cpus-per-task=1\n"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("export OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1\n"), std::string::npos) << r.out;
+  // 5 jobs on 5 tasks, 120 s each: one job each, 2 min + 10 min.
+  EXPECT_NE(r.out.find("#SBATCH --array=0-4\n#SBATCH --ntasks=1"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("#SBATCH --time=00:12:00\n"), std::string::npos) << r.out;
+  std::string script = dir + "/w.sbatch";
+  write_text(script, r.out);
+  auto argv = slurm_worker_argv(script);
+  ASSERT_FALSE(argv.empty()) << r.out;
+  EXPECT_EQ(argv[0], dir + "/bin/criticvla");
+  // By default, this very binary.
+  auto d = sh("cd " + sh_quote(dir) + " && " + sh_quote(kBin) + " campaign slurm run/quick.toml --connect tcp://head:5555 > d.sbatch");
+  ASSERT_EQ(d.rc, 0) << d.out;
+  argv = slurm_worker_argv(dir + "/d.sbatch");
+  ASSERT_FALSE(argv.empty());
+  EXPECT_EQ(argv[0], fs::canonical(kBin).string());
+  // A folder sbatch cannot take in a directive is refused in one line.
+  fs::create_directories(dir + "/with space");
+  auto bad = sh("cd " + sh_quote(dir + "/with space") + " && " + sh_quote(kBin) +
+                " campaign slurm ../run/quick.toml --connect tcp://head:5555");
+  EXPECT_EQ(bad.rc, 2) << bad.out;
+  EXPECT_NE(bad.out.find("--chdir " + dir + "/with space: sbatch directives take no spaces or quotes"), std::string::npos)
+      << bad.out;
+  fs::remove_all(dir);
+}
+
 // The worker command in the Slurm script: bash's own reading of its `worker=(...)` array.
 std::vector<std::string> slurm_worker_argv(const std::string& sbatch) {
   auto r = sh("bash -c " + sh_quote("eval \"$(grep '^worker=(' " + sh_quote(sbatch) + ")\"; printf '%s\\n' \"${worker[@]}\""));
@@ -343,11 +370,11 @@ TEST(Kubernetes, ManifestPassesKubectlDryRunAndRunsTheSlurmScriptsWorkerCommand)
     std::string k8s = dir + "/w.yaml", slurm = dir + "/w.sbatch";
     std::string common = " --connect " + ep + " --exe /opt/criticvla/bin/criticvla --workers 3";
     auto a = sh(sh_quote(kBin) + " campaign k8s " + sh_quote(spec) + common +
-                (curve ? " --curve-secret-name cvla-keys" : "") + " > " + sh_quote(k8s) + " 2>&1");
+                (curve ? " --curve-secret-name cvla-keys" : "") + " > " + sh_quote(k8s));
     ASSERT_EQ(a.rc, 0) << read_text(k8s);
     auto b = sh(sh_quote(kBin) + " campaign slurm " + sh_quote(spec) + common +
                 (curve ? " --curve-secret /keys/worker.secret --curve-server /keys/coordinator.pub" : "") + " > " +
-                sh_quote(slurm) + " 2>&1");
+                sh_quote(slurm));
     ASSERT_EQ(b.rc, 0) << read_text(slurm);
 
     // What a server would answer for discovery, so that kubectl maps the kind without one.
@@ -366,14 +393,14 @@ TEST(Kubernetes, ManifestPassesKubectlDryRunAndRunsTheSlurmScriptsWorkerCommand)
                R"({"name":"secrets","singularName":"secret","namespaced":true,"kind":"Secret","verbs":["create","get"]}]})");
     std::string kubectl = "env -u KUBECONFIG HOME=" + sh_quote(dir) + " kubectl --server=http://localhost:8080 --cache-dir " +
                           sh_quote(cache) + " ";
-    auto dry = sh(kubectl + "create --dry-run=client --validate=false -o yaml -f " + sh_quote(k8s) + " 2>&1");
+    auto dry = sh(kubectl + "create --dry-run=client --validate=false -o yaml -f " + sh_quote(k8s));
     ASSERT_EQ(dry.rc, 0) << dry.out << read_text(k8s);
     EXPECT_NE(dry.out.find("kind: Deployment"), std::string::npos) << dry.out;
     EXPECT_NE(dry.out.find("name: cvla-k8s-smoke-1-workers"), std::string::npos) << dry.out;
     // Typed decoding (a wrong field type fails here), then the container as kubectl read it.
-    auto typed = sh(kubectl + "set env --local -o json -f " + sh_quote(k8s) + " CVLA_CHECK=1 2>&1");
+    auto typed = sh(kubectl + "set env --local -o json -f " + sh_quote(k8s) + " CVLA_CHECK=1");
     ASSERT_EQ(typed.rc, 0) << typed.out;
-    auto j = nlohmann::json::parse(typed.out, nullptr, false);
+    auto j = nlohmann::json::parse(typed.out.substr(std::min(typed.out.find('{'), typed.out.size())), nullptr, false);
     ASSERT_FALSE(j.is_discarded()) << typed.out;
     EXPECT_EQ(j["spec"]["replicas"], 3);
     const auto& ctr = j["spec"]["template"]["spec"]["containers"][0];
