@@ -70,6 +70,12 @@ stepd_pids() {
   done
 }
 
+descendants() {  # every process below $1, children first listed after their parent
+  local kids k
+  kids=$(ps -o pid= --ppid "$1" 2>/dev/null)
+  for k in $kids; do echo "$k"; descendants "$k"; done
+}
+
 wait_gone() {  # wait_gone SECONDS PID...: true when none of them is alive any more
   local end=$((SECONDS + $1)) p left
   shift
@@ -88,7 +94,7 @@ do_stop() {
   local ctld
   ctld=$(pid_of slurmctld)
   if alive "$ctld" && alive "$(pid_of slurmd)"; then  # end the jobs first, so no job outlives the cluster
-    scancel --quiet --full --signal=KILL --user="$(id -un)" >/dev/null 2>&1
+    scancel --quiet --user="$(id -un)" >/dev/null 2>&1  # pending and running (SIGTERM, KillWait, SIGKILL)
     local end=$((SECONDS + 20))
     while [ $SECONDS -lt $end ] && [ -n "$(squeue -h -o %i 2>/dev/null)" ]; do sleep 0.5; done
   fi
@@ -104,9 +110,9 @@ do_stop() {
     for p in "${pids[@]}"; do alive "$p" && kill -KILL "$p" 2>/dev/null; done
     wait_gone 5 "${pids[@]}"
   fi
-  local left
-  left=$(stepd_pids)
-  if [ -n "$left" ]; then
+  local left="" s
+  for s in $(stepd_pids); do left="$left $s $(descendants "$s")"; done  # a job's processes go with its stepd
+  if [ -n "${left// /}" ]; then
     kill -KILL $left 2>/dev/null
     wait_gone 5 $left
   fi
