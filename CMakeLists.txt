@@ -23,6 +23,8 @@ find_package(GTest REQUIRED)
 find_package(tomlplusplus REQUIRED)
 find_package(Torch REQUIRED)  # libtorch 1.13 (Debian libtorch-dev), CPU
 find_package(HDF5 REQUIRED COMPONENTS C)  # CriticDrive files (libhdf5-dev, serial)
+find_package(Boost REQUIRED)  # Boost.Beast, header-only (libboost-dev): the remote agent's WebSocket
+find_package(msgpack REQUIRED CONFIG)  # msgpack-cxx (libmsgpack-cxx-dev): target msgpackc-cxx
 
 # One static library per module; each module's sources are the .cc files of its folder
 # (recursively), less the subfolders named after EXCLUDE (those are modules of their own).
@@ -65,9 +67,13 @@ cvla_module(cvla_scenarios scenarios cvla_sim cvla_core tomlplusplus::tomlpluspl
 # engine/model (the libtorch model) is its own module, so only its few TUs pay libtorch's
 # compile cost (~20 s and 1.1 GB each).
 # engine/dataset (HDF5 files) and engine/train (torch training loops) likewise.
-cvla_module(cvla_engine engine cvla_core EXCLUDE engine/model engine/dataset engine/train)
+cvla_module(cvla_engine engine cvla_core EXCLUDE engine/model engine/dataset engine/train engine/remote)
 cvla_module(cvla_model engine/model cvla_engine cvla_core "${TORCH_LIBRARIES}")
 cvla_module(cvla_dataset engine/dataset cvla_engine cvla_core hdf5::hdf5)
+# engine/remote: the `remote` agent (a policy server's client, docs/remote_policy.md). Beast and
+# msgpack stay private: remote_agent.h, all the app includes, needs neither.
+cvla_module(cvla_remote engine/remote cvla_engine cvla_core Threads::Threads)
+target_link_libraries(cvla_remote PRIVATE Boost::boost msgpackc-cxx)
 cvla_module(cvla_train engine/train cvla_model cvla_engine cvla_core "${TORCH_LIBRARIES}")
 cvla_module(cvla_results results cvla_core SQLite::SQLite3)
 cvla_module(cvla_coordinator coordinator cvla_results cvla_core cppzmq Threads::Threads
@@ -81,9 +87,16 @@ add_executable(criticvla apps/main.cc)
 file(GLOB app_srcs CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/apps/cmd_*.cc)
 target_sources(criticvla PRIVATE ${app_srcs})
 target_link_libraries(criticvla PRIVATE cvla_bench cvla_coordinator cvla_worker cvla_web cvla_results
-  cvla_scenarios cvla_train cvla_model cvla_dataset cvla_engine cvla_sim cvla_core CLI11::CLI11)
+  cvla_scenarios cvla_train cvla_remote cvla_model cvla_dataset cvla_engine cvla_sim cvla_core CLI11::CLI11)
 
 enable_testing()
+# The Python the remote tests run servers with: Debian's, where python3-websockets/-msgpack/-numpy
+# live (a python3 earlier in PATH, e.g. pyenv's, lacks them).
+if(EXISTS /usr/bin/python3)
+  set(CVLA_PYTHON /usr/bin/python3 CACHE FILEPATH "Python 3 for the remote-policy tests")
+else()
+  find_program(CVLA_PYTHON python3)
+endif()
 include(GoogleTest)
 # One test binary per module folder under tests/.
 function(cvla_tests module)
@@ -94,7 +107,7 @@ function(cvla_tests module)
     target_compile_definitions(test_${module} PRIVATE
       CVLA_BINARY="$<TARGET_FILE:criticvla>" CVLA_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
     if(module STREQUAL "apps" OR module STREQUAL "coordinator" OR module STREQUAL "web" OR module STREQUAL "dataset"
-       OR module STREQUAL "train")
+       OR module STREQUAL "train" OR module STREQUAL "remote")
       add_dependencies(test_${module} criticvla)  # these tests start the binary
     endif()
     gtest_discover_tests(test_${module} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
@@ -112,4 +125,7 @@ cvla_tests(coordinator cvla_coordinator cvla_worker cvla_results cvla_scenarios 
   cvla_core)
 cvla_tests(web cvla_web cvla_results cvla_core)
 cvla_tests(apps cvla_core)
-
+cvla_tests(remote cvla_remote cvla_results cvla_engine cvla_core Boost::boost msgpackc-cxx)
+if(TARGET test_remote)
+  target_compile_definitions(test_remote PRIVATE CVLA_PYTHON="${CVLA_PYTHON}")
+endif()

@@ -20,6 +20,7 @@
 #include "core/version.h"
 #include "engine/agents.h"
 #include "engine/model/model_agent.h"
+#include "engine/remote/remote_agent.h"
 #include "scenarios/suite.h"
 #include "sim/route_record.h"
 #include "worker/job_exec.h"
@@ -33,7 +34,12 @@ Catalog catalog() {
   Catalog c;
   for (const auto& s : list_suites()) c.suites[s.name] = s.size;
   c.agents = agent_names();
-  c.pin = model::pin_model;  // a model variant's config names its weights' digest, not only their path
+  // A model variant's config names its weights' digest, not only their path; a remote variant's
+  // names the served model's metadata digest, not only its URL.
+  c.pin = [](const std::string& agent, std::map<std::string, std::string>* settings) {
+    if (Status st = model::pin_model(agent, settings); !st) return st;
+    return remote::pin_remote(agent, settings);
+  };
   return c;
 }
 

@@ -5,6 +5,7 @@
 #include "apps/commands.h"
 #include "core/version.h"
 #include "engine/model/model_agent.h"
+#include "engine/remote/remote_agent.h"
 
 namespace cvla::app {
 
@@ -46,6 +47,7 @@ int main(int argc, char** argv) {
   setenv("OMP_NUM_THREADS", "1", 0);
   if (!std::getenv("SUMO_HOME")) setenv("SUMO_HOME", "/usr/share/sumo", 1);
   cvla::model::register_model_agents();  // `stage1`, `criticvla` (libtorch agents; also in workers)
+  cvla::remote::register_remote_agent();  // `remote`: a policy server's client (docs/remote_policy.md)
   CLI::App app{"criticvla: closed-loop driving benchmarks for critic-centric driving models"};
   app.require_subcommand(1);
   app.set_version_flag("--version", std::string(cvla::version()) + " (" + cvla::git_version() + ")");

@@ -14,6 +14,8 @@ PKGS=(
   libfmt-dev libsqlite3-dev nlohmann-json3-dev libcli11-dev libtomlplusplus-dev
   libtorch-dev libopenblas0
   libhdf5-dev
+  libboost-dev libmsgpack-cxx-dev
+  python3-websockets python3-msgpack python3-numpy python3-torch
   libgtest-dev libgmock-dev googletest libbenchmark-dev
   sqlite3
 )

@@ -1,0 +1,191 @@
+#include "engine/remote/remote_agent.h"
+
+#include <fmt/format.h>
+
+#include <cmath>
+
+#include "core/agent.h"
+#include "engine/agents.h"
+#include "engine/controller.h"
+#include "engine/remote/observation.h"
+#include "engine/remote/policy_client.h"
+
+namespace cvla::remote {
+
+namespace {
+
+struct RemoteSettings {
+  std::string url = "ws://127.0.0.1:8000";
+  double timeout_s = 60.0;
+  double connect_timeout_s = 20.0;
+  std::string server_digest;
+  double speed = 1e9;
+  bool creep = true;
+};
+
+Result<RemoteSettings> parse_settings(const std::map<std::string, std::string>& s) {
+  RemoteSettings r;
+  auto number = [&](const std::string& k, const std::string& v, double lo, double hi, bool open_lo,
+                    double* out) -> Status {
+    char* end = nullptr;
+    double x = std::strtod(v.c_str(), &end);
+    if (end == v.c_str() || *end || !std::isfinite(x) || x > hi || x < lo || (open_lo && x == lo))
+      return Status::error(fmt::format("agent.{}: '{}' is not a number in {}{}, {}]", k, v, open_lo ? "(" : "[", lo, hi));
+    *out = x;
+    return Status::ok();
+  };
+  for (const auto& [k, v] : s) {
+    Status st;
+    if (k == "url") r.url = v;
+    else if (k == "timeout_s") st = number(k, v, 0, 3600, true, &r.timeout_s);
+    else if (k == "connect_timeout_s") st = number(k, v, 0, 600, true, &r.connect_timeout_s);
+    else if (k == "server_digest") r.server_digest = v;
+    else if (k == "speed") st = number(k, v, 0, 1e9, false, &r.speed);
+    else if (k == "creep") {
+      if (v != "on" && v != "off") st = Status::error(fmt::format("agent.creep: expected on or off, got '{}'", v));
+      r.creep = v == "on";
+    } else {
+      st = Status::error(fmt::format("unknown setting agent.{} (known: url, timeout_s, connect_timeout_s, "
+                                     "server_digest, speed, creep)", k));
+    }
+    if (!st) return st;
+  }
+  return r;
+}
+
+Plan move_plan(const Plan& p, const Pose2& from, const Pose2& to) {
+  Plan out;
+  for (int i = 0; i < kRoutePoints; ++i) out.route[i] = to.to_local(from.to_world(p.route[i]));
+  for (int i = 0; i < kSpeedPoints; ++i) out.speed[i] = to.to_local(from.to_world(p.speed[i]));
+  return out;
+}
+
+std::string seconds(double s) { return fmt::format("{:g} s", s); }
+
+class RemoteAgent : public Agent {
+ public:
+  std::string name() const override { return "remote"; }
+
+  Status setup(const AgentContext& ctx) override {
+    auto s = parse_settings(ctx.settings);
+    if (!s) return Status::error("remote: " + s.message());
+    settings_ = *s;
+    auto c = PolicyClient::connect(settings_.url, deadline_in(settings_.connect_timeout_s));
+    if (!c) return Status::error("remote: " + c.message());
+    client_ = std::move(*c);
+    const ServerInfo& info = client_->server();
+    if (!settings_.server_digest.empty() && settings_.server_digest != info.digest)
+      return Status::error(fmt::format("remote: agent.server_digest: the server at {} ({} {}) is {}, not {} (its "
+                                       "metadata changed since the campaign was planned)",
+                                       settings_.url, info.name, info.version, info.digest, settings_.server_digest));
+    ControllerConfig cc;
+    cc.creep = settings_.creep;
+    controller_ = PlanController(cc);
+    episode_ = EpisodeInfo{};
+    episode_.route = ctx.route;
+    episode_.seed = ctx.seed;
+    every_ = 20 / info.hz;
+    steps_ = queries_ = texts_ = critiques_ = 0;
+    sent_ = ActionKind::Any;
+    last_ = RemoteAction{};
+    timeout_what_ = "agent.timeout_s = " + seconds(settings_.timeout_s);
+    return Status::ok();
+  }
+
+  Result<AgentOutput> step(const SensorFrame& frame, const PrivilegedSnapshot*) override {
+    const Pose2 now{frame.gnss, frame.compass};
+    if (steps_ % every_ == 0) {
+      if (Status st = query(frame); !st) return Status::error("remote: " + st.message());
+      plan_pose_ = now;
+    }
+    ++steps_;
+    AgentOutput out;
+    if (last_.control) {
+      out.control = *last_.control;
+    } else {
+      Plan plan = move_plan(*last_.plan, plan_pose_, now);
+      if (double v = plan_desired_speed(plan); v > settings_.speed) {
+        const double k = settings_.speed / v;  // speed points pulled towards the ego: desired = the cap
+        for (auto& p : plan.speed) p *= k;
+      }
+      out.control = controller_.step(plan, frame.speed);
+      out.plan = plan;
+    }
+    out.critique = last_.critique.empty() ? last_.plan_text : last_.critique;
+    return out;
+  }
+
+  nlohmann::json stats() const override {
+    if (!client_) return nlohmann::json::object();
+    const ServerInfo& i = client_->server();
+    return {{"server_name", i.name},     {"server_version", i.version}, {"server_digest", i.digest},
+            {"action", to_string(sent_)}, {"queries", queries_},         {"plans_with_text", texts_},
+            {"critiques", critiques_}};
+  }
+
+ private:
+  Status query(const SensorFrame& frame) {
+    const ServerInfo& info = client_->server();
+    if (Status st = encode_observation(frame, queries_, info, episode_, &writer_, &scratch_); !st) return st;
+    auto m = client_->infer(writer_.bytes(), deadline_in(settings_.timeout_s), timeout_what_);
+    if (!m) return m.status();
+    ++queries_;
+    auto a = decode_action(m->root(), info.action);
+    if (!a) {
+      client_->close();
+      return a.status();
+    }
+    const ActionKind kind = a->control ? ActionKind::Control : ActionKind::Plan;
+    if (sent_ != ActionKind::Any && sent_ != kind)
+      return Status::error(fmt::format("action: {} after {} actions; a server sends one kind per episode",
+                                       to_string(kind), to_string(sent_)));
+    sent_ = kind;
+    texts_ += !a->plan_text.empty();
+    critiques_ += !a->critique.empty();
+    last_ = std::move(*a);
+    return Status::ok();
+  }
+
+  RemoteSettings settings_;
+  std::unique_ptr<PolicyClient> client_;
+  PlanController controller_;
+  EpisodeInfo episode_;
+  Writer writer_;
+  std::vector<uint8_t> scratch_;
+  RemoteAction last_;
+  Pose2 plan_pose_;
+  ActionKind sent_ = ActionKind::Any;
+  std::string timeout_what_;
+  int every_ = 2;
+  int64_t steps_ = 0, queries_ = 0, texts_ = 0, critiques_ = 0;
+};
+
+}  // namespace
+
+void register_remote_agent() {
+  static const bool done = [] {
+    (void)register_agent("remote", [] { return std::unique_ptr<Agent>(std::make_unique<RemoteAgent>()); });
+    return true;
+  }();
+  (void)done;
+}
+
+Status pin_remote(const std::string& agent, std::map<std::string, std::string>* settings) {
+  if (agent != "remote") return Status::ok();
+  std::map<std::string, std::string> own;
+  for (const auto& [k, v] : *settings)
+    if (k.rfind("agent.", 0) == 0) own[k.substr(6)] = v;
+  auto s = parse_settings(own);
+  if (!s) return s.status();
+  auto c = PolicyClient::connect(s->url, deadline_in(s->connect_timeout_s));
+  if (!c) return Status::error(fmt::format("{} (the policy server must run when the campaign is planned: its metadata "
+                                           "goes into the config hash)", c.message()));
+  const std::string digest = (*c)->server().digest;
+  (*c)->close();
+  auto [it, added] = settings->emplace(kServerDigestKey, digest);
+  if (!added && it->second != digest)
+    return Status::error(fmt::format("{}={} but the server at {} is {}", kServerDigestKey, it->second, s->url, digest));
+  return Status::ok();
+}
+
+}  // namespace cvla::remote
