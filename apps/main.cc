@@ -9,6 +9,8 @@
 
 namespace cvla::app {
 
+void add_bench_remote_command(CLI::App& app);  // apps/cmd_bench_remote.cc: bench remote
+
 int& exit_code() {
   static int code = kExitOk;
   return code;
@@ -56,6 +58,7 @@ int main(int argc, char** argv) {
   cvla::app::add_suite_commands(app);
   cvla::app::add_bench_commands(app);
   cvla::app::add_bench_engine_command(app);
+  cvla::app::add_bench_remote_command(app);
   cvla::app::add_campaign_commands(app);
   cvla::app::add_worker_commands(app);
   cvla::app::add_keys_commands(app);

@@ -21,7 +21,8 @@
 //
 // Errors: setup's and step's are one line starting "remote: ". agent_stats: server_name,
 // server_version, server_digest, action (what the server sent: control | plan | any),
-// queries (round trips), plans_with_text / critiques (actions that carried them). Counts only.
+// queries (answered round trips, a refused answer included), plans_with_text / critiques (actions
+// that carried them). Counts only.
 #pragma once
 #include <map>
 #include <string>

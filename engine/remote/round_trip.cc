@@ -2,12 +2,46 @@
 
 #include <fmt/format.h>
 
+#include <arpa/inet.h>
+#include <netinet/in.h>
+#include <sys/socket.h>
+#include <unistd.h>
+
 #include <random>
 
 #include "engine/remote/observation.h"
 #include "engine/remote/policy_client.h"
 
 namespace cvla::remote {
+
+namespace {
+sockaddr_in loopback(int port) {
+  sockaddr_in a{};
+  a.sin_family = AF_INET;
+  a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  a.sin_port = htons(static_cast<uint16_t>(port));
+  return a;
+}
+}  // namespace
+
+int free_loopback_port() {
+  int s = socket(AF_INET, SOCK_STREAM, 0);
+  sockaddr_in a = loopback(0);
+  socklen_t n = sizeof a;
+  int port = 0;
+  if (bind(s, reinterpret_cast<sockaddr*>(&a), sizeof a) == 0 && getsockname(s, reinterpret_cast<sockaddr*>(&a), &n) == 0)
+    port = ntohs(a.sin_port);
+  close(s);
+  return port;
+}
+
+bool loopback_listening(int port) {
+  int s = socket(AF_INET, SOCK_STREAM, 0);
+  sockaddr_in a = loopback(port);
+  bool ok = connect(s, reinterpret_cast<sockaddr*>(&a), sizeof a) == 0;
+  close(s);
+  return ok;
+}
 
 Result<RoundTrips> time_round_trips(const std::string& url, int warmup, int steps, double connect_timeout_s) {
   auto c = PolicyClient::connect(url, deadline_in(connect_timeout_s));

@@ -17,6 +17,11 @@ struct RoundTrips {
   std::vector<double> ms;     // per step: encode + send + server + receive + decode
 };
 
+// Loopback helpers for whoever starts a local policy server (the bench, the tests): a port the
+// kernel reports free now, and whether something accepts TCP connections on a loopback port.
+int free_loopback_port();
+bool loopback_listening(int port);
+
 // Connects to `url` (within connect_timeout_s) and times `steps` round trips after `warmup`
 // untimed ones. One-line error on any failure.
 Result<RoundTrips> time_round_trips(const std::string& url, int warmup, int steps, double connect_timeout_s = 20);

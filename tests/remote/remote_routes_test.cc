@@ -10,6 +10,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "engine/remote/round_trip.h"
 #include "tests/cli_run.h"
 #include "tests/coordinator/proc_util.h"
 
@@ -43,33 +44,11 @@ std::string python_missing() {
     if (!python_missing().empty()) GTEST_SKIP() << python_missing(); \
   } while (0)
 
-// A free TCP port on loopback (the kernel's pick).
-int free_port() {
-  int s = socket(AF_INET, SOCK_STREAM, 0);
-  sockaddr_in a{};
-  a.sin_family = AF_INET;
-  a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
-  a.sin_port = 0;
-  bind(s, reinterpret_cast<sockaddr*>(&a), sizeof a);
-  socklen_t n = sizeof a;
-  getsockname(s, reinterpret_cast<sockaddr*>(&a), &n);
-  int port = ntohs(a.sin_port);
-  close(s);
-  return port;
-}
-
 // True once something accepts TCP connections on the port (or false after timeout_s).
 bool wait_listening(int port, Proc& p, double timeout_s) {
   auto end = std::chrono::steady_clock::now() + std::chrono::duration<double>(timeout_s);
   while (std::chrono::steady_clock::now() < end) {
-    int s = socket(AF_INET, SOCK_STREAM, 0);
-    sockaddr_in a{};
-    a.sin_family = AF_INET;
-    a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
-    a.sin_port = htons(port);
-    bool ok = connect(s, reinterpret_cast<sockaddr*>(&a), sizeof a) == 0;
-    close(s);
-    if (ok) return true;
+    if (remote::loopback_listening(port)) return true;
     if (!p.running()) return false;
     std::this_thread::sleep_for(std::chrono::milliseconds(50));
   }
@@ -104,7 +83,7 @@ struct Server {
 // Starts `python3 ARGS...` with PYTHONPATH=python and `{port}` in ARGS replaced by a free port.
 std::unique_ptr<Server> start_server(const std::string& tag, std::vector<std::string> args) {
   auto s = std::make_unique<Server>();
-  s->port = free_port();
+  s->port = remote::free_loopback_port();
   s->dir = temp_dir("remote-" + tag);
   for (auto& a : args)
     if (a == "{port}") a = std::to_string(s->port);
@@ -223,13 +202,14 @@ TEST(RemoteFaults, StepFaultsEndTheRouteAsAgentCrashed) {
   REQUIRE_PYTHON();
   struct Case {
     std::string mode, extra, reason;
+    int answered;  // round trips that got an answer: five good ones, plus the bad answer if any
   };
   const std::vector<Case> cases = {
-      {"text", "", "remote: server error: RuntimeError: injected fault at step 5"},
-      {"badkey", "", "remote: action: unknown key 'gas'"},
-      {"nan", "", "remote: action.steer: not finite (nan)"},
-      {"hang", "--set agent.timeout_s=1", "remote: no action within agent.timeout_s = 1 s"},
-      {"kill", "", "remote: connection to 127.0.0.1:"},
+      {"text", "", "remote: server error: RuntimeError: injected fault at step 5", 5},
+      {"badkey", "", "remote: action: unknown key 'gas'", 6},
+      {"nan", "", "remote: action.steer: not finite (nan)", 6},
+      {"hang", "--set agent.timeout_s=1", "remote: no action within agent.timeout_s = 1 s", 5},
+      {"kill", "", "remote: connection to 127.0.0.1:", 5},
   };
   for (const auto& c : cases) {
     SCOPED_TRACE(c.mode);
@@ -241,7 +221,7 @@ TEST(RemoteFaults, StepFaultsEndTheRouteAsAgentCrashed) {
     const std::string why = error_of(d.rec);
     EXPECT_EQ(why.rfind(c.reason, 0), 0u) << why;
     EXPECT_EQ(why.find('\n'), std::string::npos) << why;
-    EXPECT_EQ(d.rec["criticvla"]["agent_stats"]["queries"], 5) << why;  // the five answered steps
+    EXPECT_EQ(d.rec["criticvla"]["agent_stats"]["queries"], c.answered) << why;
   }
 }
 
@@ -253,7 +233,7 @@ TEST(RemoteFaults, SetupFaultsAreOneLineErrors) {
   struct Case {
     std::string url, extra, reason;
   };
-  const int dead = free_port();
+  const int dead = remote::free_loopback_port();
   const std::vector<Case> cases = {
       {"http://127.0.0.1:8000", "", "remote: agent.url 'http://127.0.0.1:8000': not a ws:// URL"},
       {"ws://127.0.0.1:" + std::to_string(dead), "", "remote: cannot connect to ws://127.0.0.1:" + std::to_string(dead) +
@@ -277,7 +257,7 @@ TEST(RemoteFaults, SetupFaultsAreOneLineErrors) {
 }
 
 std::vector<std::string> campaign_args(const std::string& spec, const std::string& db, int workers) {
-  return {CVLA_BINARY, "campaign", "run", spec, "--db", db, "--workers", std::to_string(workers), "--progress", "off"};
+  return {CVLA_BINARY, "campaign", "run", spec, "--db", db, "--workers", std::to_string(workers), "--progress", "quiet"};
 }
 
 TEST(RemoteCampaign, TwoWorkersShareOneServerAndTheConfigNamesIt) {
@@ -308,12 +288,13 @@ TEST(RemoteCampaign, TwoWorkersShareOneServerAndTheConfigNamesIt) {
   again.push_back("--resume");
   Proc r(again, other->dir + "/resume.txt");
   EXPECT_NE(r.wait(300), 0) << r.output();
+  EXPECT_NE(r.output().find("agent.server_digest"), std::string::npos) << r.output();
 }
 
 TEST(RemoteCampaign, PlanningNeedsTheServer) {
   REQUIRE_PYTHON();
   const std::string dir = temp_dir("remote-plan");
-  const int dead = free_port();
+  const int dead = remote::free_loopback_port();
   write_text(dir + "/c.toml", "name = \"nosrv\"\nsuite = \"smoke\"\nroutes = [0]\nseeds = [0]\nagent = \"remote\"\n"
                               "[settings]\n\"agent.url\" = \"ws://127.0.0.1:" + std::to_string(dead) + "\"\n");
   CliRun r = run_cli("campaign plan " + dir + "/c.toml");
