@@ -141,6 +141,7 @@ oj b2d_global_record(const std::vector<RouteFigures>& results, int planned) {
 }
 
 Result<oj> b2d_checkpoint(const std::vector<StoredResult>& results, int planned, bool keep_extras) {
+  // (`planned` is the suite size: the leaderboard's progress total and global-record divisor.)
   std::vector<RouteFigures> figs;
   std::vector<const StoredResult*> order;
   for (const auto& r : results) {
@@ -153,8 +154,11 @@ Result<oj> b2d_checkpoint(const std::vector<StoredResult>& results, int planned,
     return a->route_index < b->route_index;
   });
   oj recs = oj::array();
-  for (const StoredResult* r : order)
-    recs.push_back(b2d_ordered_record(r->record, r->route_index, keep_extras));
+  for (const StoredResult* r : order) {
+    auto own = r->record.find("index");  // an imported checkpoint record keeps its position
+    int index = own != r->record.end() && own->is_number_integer() ? own->get<int>() : r->route_index;
+    recs.push_back(b2d_ordered_record(r->record, index, keep_extras));
+  }
   int done = static_cast<int>(results.size());
   bool finished = planned > 0 && done >= planned;
   oj j;
@@ -210,7 +214,8 @@ Result<oj> export_b2d(Store& store, int64_t run_id, B2dLayout layout, bool keep_
     if (!j) return tag(j.status());
     return j;
   }
-  auto j = b2d_checkpoint(*rs, static_cast<int>(run->routes.size()), keep_extras);
+  int size = std::max(static_cast<int>(run->routes.size()), run_suite_size(*run));
+  auto j = b2d_checkpoint(*rs, size, keep_extras);
   if (!j) return tag(j.status());
   return j;
 }
@@ -218,7 +223,8 @@ Result<oj> export_b2d(Store& store, int64_t run_id, B2dLayout layout, bool keep_
 // ---------------------------------------------------------------------------------------------
 // Import
 
-Result<B2dFile> parse_b2d(const nlohmann::json& j, const std::string& name) {
+Result<B2dFile> parse_b2d(const nlohmann::json& j, const std::string& name,
+                          const B2dReadOptions& opt) {
   auto bad = [&](const std::string& what) { return Status::error(name + ": " + what); };
   if (!j.is_object()) return bad("not a JSON object");
   auto cp = j.find("_checkpoint");
@@ -283,13 +289,90 @@ Result<B2dFile> parse_b2d(const nlohmann::json& j, const std::string& name) {
     }
     auto fig = route_figures(r);
     if (!fig) return bad(where + ": " + fig.message());
+    f.carla |= !fig->has_criticvla;
     f.records.push_back(r);
     f.figures.push_back(std::move(*fig));
   }
+  // One record per route: the store keeps one, and the ability tool would read only the first
+  // while the merge tool counts both.
+  std::map<int, size_t> first;
+  for (size_t i = 0; i < f.figures.size(); ++i) {
+    auto [it, fresh] = first.emplace(f.figures[i].route_index, i);
+    if (!fresh)
+      return bad(fmt::format("record {}: route {} ({}) appears twice (records {} and {})", i,
+                             f.figures[i].route_index, f.figures[i].route_id, it->second, i));
+  }
+  // The suite size: what Bench2Drive divides by for CARLA records, else what our export says.
+  if (opt.suite_size > 0)
+    f.suite_size = opt.suite_size;
+  else if (f.carla)
+    f.suite_size = kB2dRouteCount;
+  else
+    f.suite_size = f.progress_total.value_or(0);
+  int routes = static_cast<int>(first.size());
+  if (f.suite_size > 0 && f.progress_total && *f.progress_total != f.suite_size)
+    return bad(fmt::format(
+        "field '_checkpoint.progress' says a suite of {} routes, not {} (records of another "
+        "suite size; give --suite-size to import it as such)",
+        *f.progress_total, f.suite_size));
+  if (f.suite_size > 0 && routes > f.suite_size)
+    return bad(fmt::format("{} routes, more than the suite's {} (records of another suite size)",
+                           routes, f.suite_size));
+  if (f.eval_num && *f.eval_num != static_cast<int>(f.records.size()))
+    return bad(fmt::format("field 'eval num' is {}, but the file holds {} records", *f.eval_num,
+                           f.records.size()));
+  if (f.suite_size <= 0) f.suite_size = routes;
   return f;
 }
 
-Result<B2dFile> read_b2d_file(const std::string& path) {
+Result<std::map<int, double>> read_junction_completion(const std::string& path,
+                                                       const B2dFile& file) {
+  auto bad = [&](const std::string& what) { return Status::error(path + ": " + what); };
+  std::ifstream in(path, std::ios::binary);
+  if (!in) return bad("cannot read the file");
+  nlohmann::json j;
+  try {
+    j = nlohmann::json::parse(in);
+  } catch (const nlohmann::json::exception& e) {
+    std::string m = e.what();
+    std::replace(m.begin(), m.end(), '\n', ' ');
+    return bad("not JSON (" + m + ")");
+  }
+  if (!j.is_object())
+    return bad("not a JSON object (expected route id -> junction completion)");
+  std::map<int, const RouteFigures*> routes;
+  for (const auto& f : file.figures) routes.emplace(f.route_index, &f);
+  std::map<int, double> out;
+  for (auto it = j.begin(); it != j.end(); ++it) {
+    const std::string& k = it.key();
+    int id = -1;
+    if (!k.empty() && k.size() < 10 && std::all_of(k.begin(), k.end(), ::isdigit)) id = std::stoi(k);
+    if (id < 0) return bad("key '" + k + "' is not a route id (the XML route's id, digits only)");
+    if (!routes.count(id)) return bad("route " + k + " is not a route of the imported file");
+    if (!it->is_number()) return bad("route " + k + ": the junction completion must be a number");
+    double v = it->get<double>();
+    if (!(v >= 0 && v <= 1))
+      return bad("route " + k + ": junction completion " + py_repr(v) + " is outside [0, 1]");
+    out[id] = v;
+  }
+  // Traffic_Signs must then be exact: every credit it decides needs its value.
+  int needed = 0;
+  std::string first_needed;
+  for (const auto& [id, f] : routes) {
+    bool ts = false;
+    for (Ability a : abilities_of(f->scenario_type)) ts |= a == Ability::TrafficSigns;
+    RouteFigures g = *f;
+    if (out.count(id)) g.junction_completion = out[id];
+    if (ts && !g.success && !traffic_signs_decidable(g) && needed++ == 0) first_needed = f->route_id;
+  }
+  if (needed)
+    return bad(fmt::format("no junction completion for {} failed Traffic_Signs route(s) without a red "
+                           "light or stop entry, first {}",
+                           needed, first_needed));
+  return out;
+}
+
+Result<B2dFile> read_b2d_file(const std::string& path, const B2dReadOptions& opt) {
   std::ifstream in(path, std::ios::binary);
   if (!in) return Status::error(path + ": cannot read the file");
   std::stringstream ss;
@@ -303,7 +386,7 @@ Result<B2dFile> read_b2d_file(const std::string& path) {
     std::replace(m.begin(), m.end(), '\n', ' ');
     return Status::error(path + ": not JSON (" + m + ")");
   }
-  return parse_b2d(j, path);
+  return parse_b2d(j, path, opt);
 }
 
 Result<B2dImportReport> import_b2d(Store& store, const std::string& path,
@@ -324,16 +407,15 @@ Result<B2dImportReport> import_b2d(Store& store, const B2dFile& f, const std::st
   rep.declared_driving_score = file->driving_score;
   rep.declared_success_rate = file->success_rate;
   rep.declared_total = file->progress_total;
+  rep.suite_size = file->suite_size;
   rep.campaign = opt.campaign.empty() ? fs::path(path).filename().string() : opt.campaign;
   std::string variant = opt.variant.empty() ? fs::path(path).stem().string() : opt.variant;
 
-  // The routes, in file order, first record of each.
+  // The routes (one record each: parse_b2d refused repeats).
   std::vector<int> routes;
-  std::set<int> seen;
   std::string suite;
   for (size_t i = 0; i < file->records.size(); ++i) {
-    if (seen.insert(file->figures[i].route_index).second)
-      routes.push_back(file->figures[i].route_index);
+    routes.push_back(file->figures[i].route_index);
     const auto& r = file->records[i];
     if (auto c = r.find("criticvla"); c != r.end() && c->is_object()) {
       auto s = c->find("suite");
@@ -375,6 +457,9 @@ Result<B2dImportReport> import_b2d(Store& store, const B2dFile& f, const std::st
   if (file->progress_total)
     cfg["declared_progress"] = {*file->progress_done, *file->progress_total};
   if (!file->entry_status.empty()) cfg["entry_status"] = file->entry_status;
+  cfg["suite_size"] = file->suite_size;
+  for (const auto& [id, jc] : opt.junction_completion)  // validated by read_junction_completion()
+    cfg["junction_completion"][std::to_string(id)] = jc;
   run.variant_config = cfg;
   std::string content;
   for (const auto& r : file->records) content += r.dump(-1, ' ', false, nlohmann::json::error_handler_t::replace) + "\n";
@@ -391,7 +476,10 @@ Result<B2dImportReport> import_b2d(Store& store, const B2dFile& f, const std::st
     batch.push_back({file->figures[i].route_index, file->records[i], file->figures[i].attempt});
   auto ok = store.put_results(rep.run_id, batch);  // one transaction
   if (!ok) return ok.status();
-  for (bool stored : *ok) (stored ? rep.stored : rep.duplicates)++;
+  for (bool stored : *ok) rep.stored += stored;
+  auto scored = score_stored_run(store, rep.run_id);
+  if (!scored) return scored.status();
+  rep.score = scored->score;
   return rep;
 }
 

@@ -84,6 +84,9 @@ struct RouteFigures {
   double duration_game = 0, duration_system = 0;  // s
   int route_points = 0;                           // criticvla.route_points (N), 0 when unknown
   int first_junction_point = -1;  // criticvla.first_junction_point (c, 1-based), -1 unknown/none
+  // Bench2Drive's junction completion (c + 8) / N of the route, given for an imported CARLA record
+  // by the user (import b2d --junction-completion; applied by score_stored_run), -1 when not given.
+  double junction_completion = -1;
   int attempt = 1;                // criticvla.attempt, 1 for imported records
   bool has_criticvla = false;     // the record carries our "criticvla" object
 };

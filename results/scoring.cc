@@ -6,20 +6,32 @@
 namespace cvla {
 
 bool traffic_signs_credit(const RouteFigures& r) {
-  if (r.route_points <= 0 || r.first_junction_point < 1) return false;
   if (r.counts[kRedLight] > 0 || r.counts[kStopInfraction] > 0) return false;
-  double jc = static_cast<double>(r.first_junction_point + kTrafficSignsExtraPoints) /
-              static_cast<double>(r.route_points);
+  double jc;
+  if (r.junction_completion >= 0)
+    jc = r.junction_completion;
+  else if (r.route_points > 0 && r.first_junction_point >= 1)
+    jc = static_cast<double>(r.first_junction_point + kTrafficSignsExtraPoints) /
+         static_cast<double>(r.route_points);
+  else
+    return false;  // unknown, or our route has no junction
   return r.route_completion / 100.0 > jc;
 }
 
-RunScore score_run(const std::vector<RouteFigures>& results, const std::vector<int>& planned_in) {
+bool traffic_signs_decidable(const RouteFigures& r) {
+  return r.counts[kRedLight] > 0 || r.counts[kStopInfraction] > 0 || r.junction_completion >= 0 ||
+         r.route_points > 0;
+}
+
+RunScore score_run(const std::vector<RouteFigures>& results, const std::vector<int>& planned_in,
+                   int suite_size) {
   RunScore s;
   std::vector<int> planned = planned_in;
   if (planned.empty())
     for (const auto& r : results) planned.push_back(r.route_index);
   std::set<int> plan(planned.begin(), planned.end());
   s.planned = static_cast<int>(plan.size());
+  s.suite_size = std::max(s.planned, suite_size);
 
   std::map<int, const RouteFigures*> first;  // route -> first result
   for (const auto& r : results) {
@@ -36,7 +48,8 @@ RunScore score_run(const std::vector<RouteFigures>& results, const std::vector<i
   for (int i : plan)
     if (!first.count(i)) s.missing.push_back(i);
   s.present = static_cast<int>(first.size());
-  s.complete = s.present == s.planned;
+  s.routes_missing = s.suite_size - s.present;
+  s.complete = s.routes_missing == 0;
 
   double score_sum = 0, rc_sum = 0, p_sum = 0, eff_sum = 0, comfort_sum = 0, km = 0;
   double outside_km = 0;
@@ -60,11 +73,12 @@ RunScore score_run(const std::vector<RouteFigures>& results, const std::vector<i
       if (r.success) {
         ++ab.successes;
       } else if (a == Ability::TrafficSigns) {
-        if (traffic_signs_credit(r))
-          ++ab.partial_credits;
-        else if ((r.route_points <= 0 || r.first_junction_point < 1) && r.counts[kRedLight] == 0 &&
-                 r.counts[kStopInfraction] == 0)
+        if (!traffic_signs_decidable(r)) {
           ++s.traffic_signs_unknown;
+          ab.needs_map = true;
+        } else if (traffic_signs_credit(r)) {
+          ++ab.partial_credits;
+        }
       }
     }
     ScenarioScore& sc = s.scenarios[r.scenario_type];
@@ -78,18 +92,22 @@ RunScore score_run(const std::vector<RouteFigures>& results, const std::vector<i
     s.duration_game += r.duration_game;
     s.duration_system += r.duration_system;
   }
-  if (s.planned > 0) {
-    s.driving_score = score_sum / s.planned;
-    s.success_rate = double(s.successes) / s.planned;
-    s.route_completion = rc_sum / s.planned;
-    s.penalty = p_sum / s.planned;
+  if (s.suite_size > 0) {
+    s.driving_score = score_sum / s.suite_size;
+    s.success_rate = double(s.successes) / s.suite_size;
+    s.route_completion = rc_sum / s.suite_size;
+    s.penalty = p_sum / s.suite_size;
+  }
+  if (s.present > 0) {
+    s.driving_score_stored = score_sum / s.present;
+    s.success_rate_stored = double(s.successes) / s.present;
   }
   if (s.efficiency_routes) s.efficiency = eff_sum / s.efficiency_routes;
   if (s.comfort_routes) s.comfort = comfort_sum / s.comfort_routes;
   double mean = 0;
   int with = 0;
   for (const auto& ab : s.abilities)
-    if (ab.routes) {
+    if (!std::isnan(ab.value())) {
       mean += ab.value();
       ++with;
     }
@@ -137,6 +155,8 @@ SeedStat seed_stat(const std::vector<double>& values) {
 std::vector<std::pair<std::string, double>> run_figures(const RunScore& s) {
   std::vector<std::pair<std::string, double>> f = {{"driving_score", s.driving_score},
                                                    {"success_rate", s.success_rate},
+                                                   {"driving_score_stored", s.driving_score_stored},
+                                                   {"success_rate_stored", s.success_rate_stored},
                                                    {"route_completion", s.route_completion},
                                                    {"penalty", s.penalty},
                                                    {"efficiency", s.efficiency},
@@ -200,13 +220,17 @@ nlohmann::ordered_json run_score_json(const RunScore& s) {
   using oj = nlohmann::ordered_json;
   oj j;
   j["planned"] = s.planned;
+  j["suite_size"] = s.suite_size;
   j["present"] = s.present;
+  j["routes_missing"] = s.routes_missing;
   j["complete"] = s.complete;
   j["missing"] = s.missing;
   j["unplanned"] = s.unplanned;
   j["duplicates"] = s.duplicates;
   j["driving_score"] = s.driving_score;
   j["success_rate"] = s.success_rate;
+  j["driving_score_stored"] = num_or_null(s.driving_score_stored);
+  j["success_rate_stored"] = num_or_null(s.success_rate_stored);
   j["successes"] = s.successes;
   j["route_completion"] = s.route_completion;
   j["penalty"] = s.penalty;
@@ -220,7 +244,8 @@ nlohmann::ordered_json run_score_json(const RunScore& s) {
     ab[ability_name(a)] = {{"value", num_or_null(x.value())},
                            {"routes", x.routes},
                            {"successes", x.successes},
-                           {"partial_credits", x.partial_credits}};
+                           {"partial_credits", x.partial_credits},
+                           {"needs_map", x.needs_map}};
   }
   j["abilities"] = ab;
   j["ability_mean"] = num_or_null(s.ability_mean);
@@ -261,18 +286,84 @@ nlohmann::ordered_json variant_summary_json(const VariantSummary& v) {
   return j;
 }
 
+bool is_imported(const RunInfo& run) {
+  return run.source.rfind("import:", 0) == 0;
+}
+
+std::string run_source(const RunInfo& run) {
+  if (!is_imported(run)) return "simulated";
+  std::string file = run.source.substr(7);
+  size_t slash = file.find_last_of('/');
+  return slash == std::string::npos ? file : file.substr(slash + 1);
+}
+
+nlohmann::ordered_json run_summary_json(const RunInfo& run, const RunScore& s) {
+  using oj = nlohmann::ordered_json;
+  oj j;
+  j["run"] = run.id;
+  j["campaign"] = run.campaign_id;
+  j["variant"] = run.variant;
+  j["seed"] = run.seed;
+  j["suite"] = run.suite;
+  j["source"] = run_source(run);
+  j["ds"] = s.driving_score;
+  j["sr"] = s.success_rate;
+  j["ds_stored"] = num_or_null(s.driving_score_stored);
+  j["sr_stored"] = num_or_null(s.success_rate_stored);
+  j["routes_stored"] = s.present;
+  j["routes_missing"] = s.routes_missing;
+  j["suite_size"] = s.suite_size;
+  j["efficiency"] = num_or_null(s.efficiency);
+  j["comfort"] = num_or_null(s.comfort);
+  oj ab = oj::object();
+  bool needs_map = false;
+  for (Ability a : kAllAbilities) {
+    ab[ability_name(a)] = num_or_null(s.abilities[static_cast<int>(a)].value());
+    needs_map |= s.abilities[static_cast<int>(a)].needs_map;
+  }
+  j["abilities"] = ab;
+  j["ability_mean"] = num_or_null(s.ability_mean);
+  j["ability_mean_partial"] = !s.abilities_complete;
+  j["traffic_signs_needs_map"] = needs_map;
+  j["score"] = run_score_json(s);
+  return j;
+}
+
+int run_suite_size(const RunInfo& run) {
+  const nlohmann::json& c = run.variant_config;
+  if (c.is_object())
+    if (auto it = c.find("suite_size"); it != c.end() && it->is_number_integer())
+      return std::max(0, it->get<int>());
+  return 0;
+}
+
+void apply_junction_completion(const RunInfo& run, std::vector<RouteFigures>* figures) {
+  const nlohmann::json& c = run.variant_config;
+  if (!c.is_object()) return;
+  auto it = c.find("junction_completion");
+  if (it == c.end() || !it->is_object()) return;
+  for (RouteFigures& f : *figures)
+    if (auto v = it->find(std::to_string(f.route_index)); v != it->end() && v->is_number())
+      f.junction_completion = v->get<double>();
+}
+
+Result<RunEntry> score_stored_run(Store& store, const RunInfo& run) {
+  auto figs = store.figures(run.id);
+  if (!figs) return figs.status();
+  apply_junction_completion(run, &*figs);
+  RunEntry e;
+  e.run_id = run.id;
+  e.variant = run.variant;
+  e.seed = run.seed;
+  // A run that planned nothing (never the coordinator's) is scored over what it holds.
+  e.score = score_run(*figs, run.routes, run_suite_size(run));
+  return e;
+}
+
 Result<RunEntry> score_stored_run(Store& store, int64_t run_id) {
   auto run = store.run(run_id);
   if (!run) return run.status();
-  auto figs = store.figures(run_id);
-  if (!figs) return figs.status();
-  RunEntry e;
-  e.run_id = run_id;
-  e.variant = run->variant;
-  e.seed = run->seed;
-  e.score = score_run(*figs, run->routes);
-  // A run that planned nothing (never the coordinator's) is scored over what it holds.
-  return e;
+  return score_stored_run(store, *run);
 }
 
 }  // namespace cvla

@@ -2,20 +2,29 @@
 // Rules: /work/shared/spec/bench2drive_scoring.md sections 4, 5.2, 6 and 9 (items 16-18, 22).
 //
 // Contract:
-// - score_run() scores one run against its PLANNED routes: Driving Score = sum of score_composed
-//   over the planned routes that have a result / number of planned routes, Success Rate =
-//   successes / planned (a fraction), and the run is flagged complete=false with the missing
-//   route indices whenever a planned route has no result. It never divides by 220. Results for
-//   routes the run did not plan, and second results for a route, are ignored and counted.
+// - score_run() scores one run against its PLANNED routes and its suite divisor (the larger of
+//   the planned count and `suite_size`): Driving Score = sum of score_composed over the planned
+//   routes that have a result / divisor, Success Rate = successes / divisor (a fraction), so a
+//   route without a result counts 0, as Bench2Drive's merge tool does with its fixed 220. The run
+//   is complete only when every one of the divisor's routes has a result; routes_missing counts
+//   them (missing lists the planned ones by index; an imported run cannot name the others). The
+//   mean over the stored records (ds_stored, sr_stored) is kept beside, for labelled display.
+//   Results for routes the run did not plan, and second results for a route, are ignored and
+//   counted.
 // - Efficiency = mean over routes of the per-route min-speed means (values > 1000 dropped, routes
 //   without a value skipped); Comfortness = mean of the per-route comfort scores (routes without
 //   one skipped); both report how many routes they average.
 // - Abilities (spec 6.3, v0.0.4): each present route counts once in the denominator of every
 //   ability its scenario type belongs to; missing routes count nowhere; a success adds 1 to the
-//   numerator; a failed Traffic_Signs route adds 1 to Traffic_Signs only when its RC/100 >
-//   (c + 8) / N strictly and it has no red_light and no stop_infraction (traffic_signs_credit()).
-//   The ability mean averages the abilities that have routes (Bench2Drive's tool would divide by
-//   zero otherwise); abilities_complete says whether all five had routes.
+//   numerator; a failed Traffic_Signs route adds 1 to Traffic_Signs only when its RC/100 > jc
+//   strictly and it has no red_light and no stop_infraction (traffic_signs_credit()), where jc is
+//   the record's junction_completion when given, else (c + 8) / N from our route (a route of ours
+//   without a junction gets no credit; Bench2Drive's tool raises there). When a failed
+//   Traffic_Signs route without red light or stop entries has neither (an imported CARLA record
+//   and no junction-completion file), Traffic_Signs is not computable: its value is NaN and
+//   needs_map is set ("needs CARLA map"); it is never a number computed without the rule.
+//   The ability mean averages the abilities that have a value (Bench2Drive's tool would divide by
+//   zero otherwise); abilities_complete says whether all five had one (else the mean is partial).
 // - Infraction rates are per km driven, km = max(sum route_length/1000 x RC/100, 0.001);
 //   outside_route_lanes is instead the km driven outside lanes (spec 5.2).
 // - b2d_literal() is Bench2Drive's merge tool: sums over every record given, duplicates kept,
@@ -44,15 +53,21 @@ constexpr int kB2dRouteCount = 220;          // the divisor of merge_route_json.
 constexpr double kB2dMinKm = 0.001;          // floor of the driven distance in the global record
 constexpr int kTrafficSignsExtraPoints = 8;  // jc = (c + 8) / N
 
-// Traffic_Signs partial credit for a FAILED route (spec 6.3 step 4): known N and c, RC/100 >
-// (c + 8) / N strictly, and no red_light and no stop_infraction entries.
+// Traffic_Signs partial credit for a FAILED route (spec 6.3 step 4): RC/100 > jc strictly (jc =
+// junction_completion, else (c + 8) / N), and no red_light and no stop_infraction entries.
 bool traffic_signs_credit(const RouteFigures& r);
+// Whether the credit of a failed route can be decided: it has a red light or stop entry, a given
+// junction_completion, or our route's N (route_points > 0).
+bool traffic_signs_decidable(const RouteFigures& r);
 
 struct AbilityScore {
   int routes = 0;           // denominator
   int successes = 0;        // successful routes
   int partial_credits = 0;  // Traffic_Signs only: failed routes credited by the junction rule
-  double value() const { return routes ? double(successes + partial_credits) / routes : kNaN; }
+  bool needs_map = false;   // Traffic_Signs only: a credit could not be decided (value NaN)
+  double value() const {
+    return routes && !needs_map ? double(successes + partial_credits) / routes : kNaN;
+  }
 };
 
 struct ScenarioScore {
@@ -63,15 +78,19 @@ struct ScenarioScore {
 };
 
 struct RunScore {
-  int planned = 0;           // planned routes: the denominator of DS and SR
-  int present = 0;           // planned routes with a result
-  bool complete = false;     // present == planned
+  int planned = 0;           // planned routes
+  int suite_size = 0;        // the denominator of DS and SR: max(planned, the suite_size given)
+  int present = 0;           // planned routes with a result (routes_stored)
+  int routes_missing = 0;    // suite_size - present
+  bool complete = false;     // present == suite_size
   std::vector<int> missing;  // planned routes without a result
   int unplanned = 0;         // results for routes not planned (ignored)
   int duplicates = 0;        // further results for a route already seen (ignored)
-  double driving_score = 0;  // 0..100
+  double driving_score = 0;  // 0..100, over suite_size
   int successes = 0;
-  double success_rate = 0;                   // fraction
+  double success_rate = 0;                   // fraction, over suite_size
+  double driving_score_stored = kNaN;        // the same over the stored records (present)
+  double success_rate_stored = kNaN;
   double route_completion = 0, penalty = 0;  // sums / planned, as the global record
   double efficiency = kNaN;                  // percent
   int efficiency_routes = 0;
@@ -81,7 +100,7 @@ struct RunScore {
   double ability_mean = kNaN;
   bool abilities_complete = false;
   // Failed Traffic_Signs routes without a red light or stop entry whose credit cannot be decided
-  // because the record lacks N / c (imported CARLA records); they get no credit.
+  // (imported CARLA records without a junction completion): Traffic_Signs then needs_map.
   int traffic_signs_unknown = 0;
   std::map<std::string, ScenarioScore> scenarios;  // by scenario type
   double km_driven = kB2dMinKm;
@@ -90,8 +109,10 @@ struct RunScore {
   double total_length = 0, duration_game = 0, duration_system = 0;
 };
 
-// `planned` empty means "the routes present" (e.g. a bare list of records).
-RunScore score_run(const std::vector<RouteFigures>& results, const std::vector<int>& planned);
+// `planned` empty means "the routes present" (e.g. a bare list of records); suite_size <= the
+// planned count means "divide by the planned count".
+RunScore score_run(const std::vector<RouteFigures>& results, const std::vector<int>& planned,
+                   int suite_size = 0);
 
 struct B2dLiteral {
   double driving_score = 0;  // sum score_composed / divisor
@@ -107,7 +128,8 @@ struct SeedStat {
 };
 SeedStat seed_stat(const std::vector<double>& values);
 
-// Every figure of a run by a stable name: driving_score, success_rate, route_completion,
+// Every figure of a run by a stable name: driving_score, success_rate, driving_score_stored,
+// success_rate_stored, route_completion,
 // penalty, efficiency, comfort, ability.<name> (5), ability.mean, scenario.<type>.success_rate,
 // scenario.<type>.driving_score, infractions_per_km.<key> (12). Undefined figures are NaN.
 std::vector<std::pair<std::string, double>> run_figures(const RunScore& s);
@@ -134,7 +156,29 @@ std::vector<VariantSummary> summarize_variants(const std::vector<RunEntry>& runs
 nlohmann::ordered_json run_score_json(const RunScore& s);
 nlohmann::ordered_json variant_summary_json(const VariantSummary& v);
 
-// A stored run, scored from the store's indexed columns.
+// What an imported run keeps in its variant_config beyond its routes (results/b2d_io.h): the
+// suite divisor ("suite_size") and the per-route junction completions ("junction_completion",
+// route id -> fraction). Our own runs have neither.
+int run_suite_size(const RunInfo& run);
+// Sets junction_completion on the figures whose route the run's map names.
+void apply_junction_completion(const RunInfo& run, std::vector<RouteFigures>* figures);
+
+// "simulated" for our runs; the imported file's name (without its folder) for imported ones.
+std::string run_source(const RunInfo& run);
+bool is_imported(const RunInfo& run);
+
+// The one summary of a run that `results --summary --json`, the report and the nightly show:
+// run, campaign, variant, seed, suite, source (run_source), ds and sr over the suite divisor
+// (missing routes 0; sr a fraction), ds_stored and sr_stored (the mean over the stored records;
+// null with none), routes_stored, routes_missing, suite_size, efficiency and comfort (null where
+// not computable), abilities (name -> fraction, null where not computable, e.g. Traffic_Signs of
+// an import without junction completions), ability_mean (over those with a value) with
+// ability_mean_partial, traffic_signs_needs_map, and "score" (run_score_json).
+nlohmann::ordered_json run_summary_json(const RunInfo& run, const RunScore& s);
+
+// A stored run, scored from the store's indexed columns, with its suite divisor and junction
+// completions applied.
 Result<RunEntry> score_stored_run(Store& store, int64_t run_id);
+Result<RunEntry> score_stored_run(Store& store, const RunInfo& run);
 
 }  // namespace cvla

@@ -7,6 +7,7 @@
 #include "core/comfort.h"
 #include "core/hash.h"
 #include "core/version.h"
+#include "sim/motion_sample.h"
 
 namespace cvla {
 
@@ -30,8 +31,6 @@ std::vector<Vec2> target_points(const DenseRoute& route, int route_index, const 
   return out;
 }
 
-namespace {
-
 MotionSample motion_sample(const EgoState& e) {
   MotionSample m;
   m.acceleration = e.acceleration;
@@ -41,8 +40,6 @@ MotionSample motion_sample(const EgoState& e) {
   m.yaw_rate_deg_s = rad2deg(e.yaw_rate);
   return m;
 }
-
-}  // namespace
 
 RouteRecord run_route(const WorldSetup& setup, const RouteMeta& meta, Agent& agent, ScenarioHooks* hooks,
                       const RunOptions& opt) {

@@ -193,7 +193,7 @@ TEST(ImportB2d, RoundTripGivesTheSameScores) {
     ASSERT_TRUE(rep.is_ok()) << rep.message();
     EXPECT_EQ(rep->records, 4);
     EXPECT_EQ(rep->stored, 4);
-    EXPECT_EQ(rep->duplicates, 0);
+    EXPECT_EQ(rep->suite_size, 4);  // our export: its progress total, or the routes present
     EXPECT_TRUE(rep->campaign_created);
     auto run = f.store->run(rep->run_id);
     EXPECT_EQ(run->source, "import:" + file);
@@ -224,42 +224,47 @@ TEST(ImportB2d, RoundTripGivesTheSameScores) {
   EXPECT_EQ(f.store->runs(rep->campaign_id)->size(), 2u);
 }
 
-TEST(ImportB2d, BareCarlaRecordsScoreTheSameExceptOurExtras) {
+TEST(ImportB2d, BareCarlaRecordsScoreOverTheSuiteOf220) {
   Fixture f(varied());
   auto ours = score_stored_run(*f.store, f.run);
   auto j = export_b2d(*f.store, f.run, B2dLayout::Merged, false);
   auto rep = import_b2d(*f.store, f.write("carla.json", *j));
   ASSERT_TRUE(rep.is_ok()) << rep.message();
+  EXPECT_EQ(rep->suite_size, 220);
   auto back = score_stored_run(*f.store, rep->run_id);
-  EXPECT_EQ(back->score.driving_score, ours->score.driving_score);
-  EXPECT_EQ(back->score.success_rate, ours->score.success_rate);
+  // CARLA records: Bench2Drive divides by 220 whatever the file holds; the stored mean beside.
+  EXPECT_DOUBLE_EQ(back->score.driving_score, ours->score.driving_score * 4 / 220);
+  EXPECT_DOUBLE_EQ(back->score.driving_score, rep->literal.driving_score);
+  EXPECT_DOUBLE_EQ(back->score.success_rate, rep->literal.success_rate);
+  EXPECT_EQ(back->score.driving_score_stored, ours->score.driving_score);
+  EXPECT_EQ(back->score.success_rate_stored, ours->score.success_rate);
+  EXPECT_EQ(back->score.routes_missing, 216);
+  EXPECT_FALSE(back->score.complete);
   EXPECT_EQ(back->score.efficiency, ours->score.efficiency);
   EXPECT_EQ(back->score.per_km, ours->score.per_km);
-  // Scenario types from the names; no comfort and no Traffic_Signs inputs in CARLA records.
+  // Scenario types from the names; no comfort and no Traffic_Signs inputs in CARLA records: the
+  // failed SignalizedJunctionLeftTurn route without red light or stop needs the map.
   EXPECT_EQ(back->score.scenarios.count("SignalizedJunctionLeftTurn"), 1u);
   EXPECT_EQ(back->score.comfort_routes, 0);
-  EXPECT_EQ(back->score.abilities[static_cast<int>(Ability::TrafficSigns)].partial_credits, 0);
+  const AbilityScore& ts = back->score.abilities[static_cast<int>(Ability::TrafficSigns)];
+  EXPECT_TRUE(ts.needs_map);
+  EXPECT_TRUE(std::isnan(ts.value()));
   EXPECT_EQ(back->score.traffic_signs_unknown, 1);
+  EXPECT_FALSE(back->score.abilities_complete);  // the mean is partial
+  EXPECT_FALSE(std::isnan(back->score.ability_mean));
 }
 
-TEST(ImportB2d, DuplicatesAreCountedAndNotStored) {
+TEST(ImportB2d, RepeatedRouteIsRefused) {
   Fixture f(varied());
   auto j = *export_b2d(*f.store, f.run, B2dLayout::Merged);
   auto first = j["_checkpoint"]["records"][0];
-  j["_checkpoint"]["records"].push_back(first);  // route 5 twice, as merge keeps duplicates
+  j["_checkpoint"]["records"].push_back(first);  // route 5 twice
   j["eval num"] = 5;
-  auto rep = import_b2d(*f.store, f.write("dups.json", j));
-  ASSERT_TRUE(rep.is_ok()) << rep.message();
-  EXPECT_EQ(rep->records, 5);
-  EXPECT_EQ(rep->stored, 4);
-  EXPECT_EQ(rep->duplicates, 1);
-  EXPECT_EQ(rep->literal.eval_num, 5);  // Bench2Drive's own figure counts it twice
-  double sum = 0;
-  for (const auto& r : j["_checkpoint"]["records"]) sum += r["scores"]["score_composed"].get<double>();
-  EXPECT_DOUBLE_EQ(rep->literal.driving_score, sum / 220);
-  auto back = score_stored_run(*f.store, rep->run_id);
-  EXPECT_EQ(back->score.present, 4);
-  EXPECT_EQ(back->score.driving_score, score_stored_run(*f.store, f.run)->score.driving_score);
+  std::string file = f.write("dups.json", j);
+  auto rep = import_b2d(*f.store, file);
+  ASSERT_FALSE(rep.is_ok());
+  EXPECT_EQ(rep.message(), file + ": record 4: route 5 (RouteScenario_5_rep0) appears twice (records 0 and 4)");
+  EXPECT_EQ(f.store->campaigns()->size(), 1u);
 }
 
 TEST(ImportB2d, ValidationErrorsAreOneLineAndWriteNothing) {
@@ -318,4 +323,282 @@ TEST(ImportB2d, ValidationErrorsAreOneLineAndWriteNothing) {
   EXPECT_NE(r2.message().find("cannot read the file"), std::string::npos);
   // Nothing was written by any failed import.
   EXPECT_EQ(f.store->campaigns()->size(), 1u);
+}
+
+// ---------------------------------------------------------------------------------------------
+// A leaderboard run made here in Bench2Drive's layout (CARLA records: no "criticvla" object):
+// 36 of 40 routes present (4 never produced a record), every ability covered, Traffic_Signs
+// failures before, at and after their junction.
+namespace {
+
+const char* kLbTypes[] = {"Accident",           "HighwayCutIn",
+                          "ParkingCutIn",       "InvadingTurn",
+                          "SignalizedJunctionLeftTurn", "VanillaNonSignalizedTurnEncounterStopsign",
+                          "PedestrianCrossing", "YieldToEmergencyVehicle",
+                          "T_Junction",         "ConstructionObstacleTwoWays"};
+
+// Bench2Drive's ability lists for the types above (tools/ability_benchmark.py, spec 6.3),
+// written out again here so the test does not read ours.
+std::vector<std::string> lb_abilities(const std::string& t) {
+  if (t == "Accident" || t == "ConstructionObstacleTwoWays") return {"Overtaking"};
+  if (t == "HighwayCutIn") return {"Merging"};
+  if (t == "ParkingCutIn") return {"Emergency_Brake"};
+  if (t == "InvadingTurn" || t == "YieldToEmergencyVehicle") return {"Give_Way"};
+  if (t == "SignalizedJunctionLeftTurn") return {"Merging", "Traffic_Signs"};
+  if (t == "PedestrianCrossing") return {"Emergency_Brake", "Traffic_Signs"};
+  return {"Traffic_Signs"};  // the Vanilla turn, T_Junction
+}
+
+struct Leaderboard {
+  std::vector<nlohmann::json> records;
+  std::map<int, double> jc;  // junction completion of every route (what the CARLA map gives)
+};
+
+Leaderboard leaderboard_run() {
+  Leaderboard lb;
+  const double jcs[] = {0.25, 0.5, 0.3};  // RC 30 passes the first, not the second, ties the third
+  for (int k = 0; k < 40; ++k) {
+    if (k % 10 == 7) continue;  // routes that never produced a record
+    Rec r;
+    r.route = 3000 + 7 * k;
+    r.type = kLbTypes[k % 10];
+    r.criticvla = false;
+    r.min_speed = {80.0 + k, 120.5};
+    switch (k % 6) {
+      case 0: break;                                        // success
+      case 1: r.events = {{"collisions_vehicle", 1}}; break;  // Completed, not a success
+      case 2: r.rc = 30; break;                             // failed, clean: credit by junction
+      case 3: r.rc = 80; r.events = {{"collisions_pedestrian", 1}}; break;
+      case 4: r.rc = 70; r.events = {{"red_light", 1}}; break;
+      case 5: r.rc = 55; r.events = {{"stop_infraction", 1}}; r.fail = "Agent got blocked";
+              r.events["vehicle_blocked"] = 1; break;
+    }
+    lb.jc[r.route] = jcs[k % 3];
+    nlohmann::json j = record(r);
+    j["index"] = static_cast<int>(lb.records.size());
+    lb.records.push_back(j);
+  }
+  return lb;
+}
+
+struct Expected {
+  double ds = 0, sr = 0;
+  std::map<std::string, double> ability;
+};
+
+// Bench2Drive's rules as its tools apply them (merge: / 220; abilities: present routes only,
+// Traffic_Signs credit for a failed route with RC / 100 > jc strictly and no red light or stop).
+Expected bench2drive(const Leaderboard& lb, bool with_map) {
+  Expected e;
+  std::map<std::string, std::pair<int, int>> ab;  // ability -> (numerator, denominator)
+  for (const char* a : {"Overtaking", "Merging", "Emergency_Brake", "Give_Way", "Traffic_Signs"}) ab[a] = {0, 0};
+  for (const auto& r : lb.records) {
+    e.ds += r["scores"]["score_composed"].get<double>();
+    bool ok = r["status"] == "Completed" || r["status"] == "Perfect";
+    for (const auto& [k, v] : r["infractions"].items())
+      if (k != "min_speed_infractions" && !v.empty()) ok = false;
+    e.sr += ok;
+    std::string name = r["scenario_name"], type = name.substr(0, name.rfind('_'));
+    int id = std::stoi(r["route_id"].get<std::string>().substr(14));
+    for (const auto& a : lb_abilities(type)) {
+      ab[a].second += 1;
+      ab[a].first += ok;
+      if (a == "Traffic_Signs" && !ok && r["infractions"]["red_light"].empty() &&
+          r["infractions"]["stop_infraction"].empty() &&
+          r["scores"]["score_route"].get<double>() / 100.0 > lb.jc.at(id))
+        ab[a].first += 1;
+    }
+  }
+  e.ds /= 220;
+  e.sr /= 220;
+  for (const auto& [a, nd] : ab) e.ability[a] = double(nd.first) / nd.second;
+  if (!with_map) e.ability.erase("Traffic_Signs");
+  return e;
+}
+
+nlohmann::ordered_json leaderboard_file(const Leaderboard& lb) {
+  nlohmann::ordered_json j;
+  j["_checkpoint"]["global_record"] = nlohmann::ordered_json::object();
+  j["_checkpoint"]["progress"] = {220, 220};
+  j["_checkpoint"]["records"] = lb.records;
+  j["entry_status"] = "Finished";
+  j["eligible"] = true;
+  j["sensors"] = {"carla_camera"};
+  j["values"] = nlohmann::ordered_json::array();
+  j["labels"] = nlohmann::ordered_json::array();
+  return j;
+}
+
+nlohmann::ordered_json merged_file(const Leaderboard& lb) {
+  Expected e = bench2drive(lb, false);
+  nlohmann::ordered_json j;
+  for (auto r : lb.records) {
+    r.erase("index");
+    j["_checkpoint"]["records"].push_back(nlohmann::ordered_json(r));
+  }
+  j["driving score"] = e.ds;
+  j["success rate"] = e.sr;
+  j["eval num"] = lb.records.size();
+  return j;
+}
+
+nlohmann::ordered_json jc_json(const std::map<int, double>& jc) {
+  nlohmann::ordered_json j = nlohmann::ordered_json::object();
+  for (const auto& [id, v] : jc) j[std::to_string(id)] = v;
+  return j;
+}
+
+}  // namespace
+
+TEST(ImportB2d, LeaderboardRunScoresAsBench2Drive) {
+  Leaderboard lb = leaderboard_run();
+  ASSERT_EQ(lb.records.size(), 36u);
+  Fixture f({});
+  for (const auto& [name, j] : {std::pair<std::string, nlohmann::ordered_json>{"lb.json", leaderboard_file(lb)},
+                                {"merged.json", merged_file(lb)}}) {
+    std::string file = f.write(name, j);
+    auto rep = import_b2d(*f.store, file);
+    ASSERT_TRUE(rep.is_ok()) << rep.message();
+    Expected want = bench2drive(lb, false);
+    const RunScore& s = rep->score;
+    EXPECT_EQ(s.suite_size, 220);
+    EXPECT_EQ(s.routes_missing, 184);
+    EXPECT_NEAR(s.driving_score, want.ds, 1e-9) << name;
+    EXPECT_NEAR(100 * s.success_rate, 100 * want.sr, 1e-9) << name;
+    if (name == "merged.json") {  // the file's own figures
+      EXPECT_NEAR(s.driving_score, j["driving score"].get<double>(), 1e-6);
+      EXPECT_NEAR(100 * s.success_rate, 100 * j["success rate"].get<double>(), 1e-6);
+    }
+    EXPECT_NEAR(s.driving_score_stored, want.ds * 220 / 36, 1e-9);
+    for (Ability a : kAllAbilities) {
+      const AbilityScore& x = s.abilities[static_cast<int>(a)];
+      if (a == Ability::TrafficSigns) {
+        EXPECT_TRUE(x.needs_map);
+        EXPECT_TRUE(std::isnan(x.value()));
+      } else {
+        EXPECT_NEAR(x.value(), want.ability.at(ability_name(a)), 1e-12) << ability_name(a);
+      }
+    }
+    EXPECT_FALSE(s.abilities_complete);
+    // Route identity: Bench2Drive's route id, scenario name and town kept as they were.
+    auto stored = f.store->results(rep->run_id);
+    ASSERT_EQ(stored->size(), 36u);
+    EXPECT_EQ((*stored)[0].record["route_id"], "RouteScenario_3000_rep0");
+    EXPECT_EQ((*stored)[0].record["scenario_name"], "Accident_3000");
+    EXPECT_EQ((*stored)[0].record["town_name"], "Town12");
+  }
+}
+
+TEST(ImportB2d, JunctionCompletionMakesTrafficSignsExact) {
+  Leaderboard lb = leaderboard_run();
+  Fixture f({});
+  std::string file = f.write("lb.json", leaderboard_file(lb));
+  auto parsed = read_b2d_file(file);
+  ASSERT_TRUE(parsed.is_ok()) << parsed.message();
+  std::string jfile = f.write("jc.json", jc_json(lb.jc));
+  auto jc = read_junction_completion(jfile, *parsed);
+  ASSERT_TRUE(jc.is_ok()) << jc.message();
+  B2dImportOptions opt;
+  opt.junction_completion = *jc;
+  auto rep = import_b2d(*f.store, *parsed, file, opt);
+  ASSERT_TRUE(rep.is_ok()) << rep.message();
+  Expected want = bench2drive(lb, true);
+  const AbilityScore& ts = rep->score.abilities[static_cast<int>(Ability::TrafficSigns)];
+  EXPECT_FALSE(ts.needs_map);
+  EXPECT_NEAR(ts.value(), want.ability.at("Traffic_Signs"), 1e-12);
+  EXPECT_GT(ts.partial_credits, 0);  // RC 30 past jc 0.25 (credit) but not jc 0.5 or 0.3 (a tie)
+  EXPECT_TRUE(rep->score.abilities_complete);
+  double mean = 0;
+  for (const auto& [a, v] : want.ability) mean += v / 5;
+  EXPECT_NEAR(rep->score.ability_mean, mean, 1e-12);
+  // The same run read back from the store (the report's path).
+  auto back = score_stored_run(*f.store, rep->run_id);
+  EXPECT_EQ(back->score.abilities[static_cast<int>(Ability::TrafficSigns)].value(), ts.value());
+  // One junction completion just below RC/100 gives the credit, one equal to it does not.
+  std::map<int, double> tweak = lb.jc;
+  int clean_ts = -1;
+  for (const auto& r : lb.records)
+    if (r["scores"]["score_route"] == 30 && r["scenario_name"].get<std::string>().rfind("T_Junction", 0) == 0)
+      clean_ts = std::stoi(r["route_id"].get<std::string>().substr(14));
+  ASSERT_GE(clean_ts, 0);
+  auto credits = [&](double v) {
+    tweak[clean_ts] = v;
+    B2dImportOptions o;
+    o.junction_completion = *read_junction_completion(f.write("jc2.json", jc_json(tweak)), *parsed);
+    auto r = import_b2d(*f.store, *parsed, file, o);
+    EXPECT_TRUE(r.is_ok()) << r.message();
+    return r.is_ok() ? r->score.abilities[static_cast<int>(Ability::TrafficSigns)].partial_credits : -1;
+  };
+  EXPECT_EQ(credits(std::nextafter(0.3, 0.0)), credits(0.3) + 1);  // RC 30: 0.3 > jc strictly
+}
+
+TEST(ImportB2d, BadLeaderboardInputIsOneLineAndStoresNothing) {
+  Leaderboard lb = leaderboard_run();
+  Fixture f({});
+  struct Case {
+    std::string name;
+    nlohmann::ordered_json j;
+    std::string want;
+  };
+  std::vector<Case> cases;
+  auto other = leaderboard_file(lb);
+  other["_checkpoint"]["progress"] = {36, 44};
+  cases.push_back({"size44.json", other, "says a suite of 44 routes, not 220 (records of another suite size"});
+  Leaderboard big;
+  for (int k = 0; k < 221; ++k) {
+    Rec r;
+    r.route = k;
+    r.criticvla = false;
+    big.records.push_back(record(r));
+  }
+  cases.push_back({"big.json", merged_file(big), "221 routes, more than the suite's 220"});
+  auto dup = leaderboard_file(lb);
+  dup["_checkpoint"]["records"][5]["route_id"] = dup["_checkpoint"]["records"][2]["route_id"];
+  cases.push_back({"dup.json", dup, "record 5: route 3014 (RouteScenario_3014_rep0) appears twice (records 2 and 5)"});
+  auto noscores = leaderboard_file(lb);
+  noscores["_checkpoint"]["records"][3].erase("scores");
+  cases.push_back({"noscores.json", noscores, "record 3: route record RouteScenario_3021_rep0: field 'scores' is missing"});
+  for (const auto& c : cases) {
+    std::string file = f.write(c.name, c.j);
+    auto rep = import_b2d(*f.store, file);
+    ASSERT_FALSE(rep.is_ok()) << c.name;
+    EXPECT_EQ(rep.message().rfind(file + ": ", 0), 0u) << rep.message();
+    EXPECT_NE(rep.message().find(c.want), std::string::npos) << rep.message();
+    EXPECT_EQ(rep.message().find('\n'), std::string::npos) << rep.message();
+  }
+  // Junction-completion files: unknown route, out of [0, 1], not a number, a needed route left out.
+  std::string file = f.write("lb.json", leaderboard_file(lb));
+  auto parsed = read_b2d_file(file);
+  ASSERT_TRUE(parsed.is_ok());
+  std::vector<std::pair<nlohmann::ordered_json, std::string>> bad;
+  auto j1 = jc_json(lb.jc);
+  j1["99"] = 0.5;
+  bad.push_back({j1, "route 99 is not a route of the imported file"});
+  auto j2 = jc_json(lb.jc);
+  j2["3000"] = 1.5;
+  bad.push_back({j2, "route 3000: junction completion 1.5 is outside [0, 1]"});
+  auto j3 = jc_json(lb.jc);
+  j3["3000"] = -0.01;
+  bad.push_back({j3, "route 3000: junction completion -0.01 is outside [0, 1]"});
+  auto j4 = jc_json(lb.jc);
+  j4["3000"] = "half";
+  bad.push_back({j4, "route 3000: the junction completion must be a number"});
+  auto j5 = jc_json(lb.jc);
+  j5["RouteScenario_3000_rep0"] = 0.5;
+  bad.push_back({j5, "key 'RouteScenario_3000_rep0' is not a route id"});
+  bad.push_back({jc_json({}), "no junction completion for"});
+  bad.push_back({nlohmann::ordered_json::array(), "not a JSON object"});
+  for (size_t i = 0; i < bad.size(); ++i) {
+    std::string jf = f.write("jc" + std::to_string(i) + ".json", bad[i].first);
+    auto r = read_junction_completion(jf, *parsed);
+    ASSERT_FALSE(r.is_ok()) << i;
+    EXPECT_EQ(r.message().rfind(jf + ": ", 0), 0u) << r.message();
+    EXPECT_NE(r.message().find(bad[i].second), std::string::npos) << r.message();
+  }
+  // The bounds themselves are accepted.
+  auto ok = jc_json(lb.jc);
+  ok["3000"] = 0.0;
+  ok["3007"] = 1.0;
+  EXPECT_TRUE(read_junction_completion(f.write("jcok.json", ok), *parsed).is_ok());
+  EXPECT_EQ(f.store->campaigns()->size(), 1u);  // only the fixture's
 }

@@ -114,7 +114,24 @@ TEST(TrafficSigns, PartialCreditStrictlyAboveTheFirstJunction) {
   EXPECT_EQ(mg.routes, 7);
   EXPECT_EQ(mg.partial_credits, 0);
   EXPECT_DOUBLE_EQ(mg.value(), 1 / 7.0);
-  EXPECT_EQ(s.traffic_signs_unknown, 1);  // nojunction: no c, no credit
+  EXPECT_EQ(s.traffic_signs_unknown, 0);  // nojunction: our route has none, so no credit
+  EXPECT_FALSE(ts.needs_map);
+  // A record without our route's N (an imported CARLA record) cannot be decided: the value is
+  // withheld, never computed without the rule; a given junction completion decides it.
+  Rec carla = failed(7, 80, "SignalizedJunctionLeftTurn");
+  carla.criticvla = false;
+  RunScore u = score_run({figs(ok), figs(carla)}, {});
+  EXPECT_TRUE(u.abilities[static_cast<int>(Ability::TrafficSigns)].needs_map);
+  EXPECT_TRUE(std::isnan(u.abilities[static_cast<int>(Ability::TrafficSigns)].value()));
+  EXPECT_FALSE(u.abilities_complete);
+  RouteFigures given = figs(carla);
+  given.junction_completion = 0.8;  // RC 80 / 100 is not above it
+  EXPECT_FALSE(traffic_signs_credit(given));
+  given.junction_completion = 0.79;
+  EXPECT_TRUE(traffic_signs_credit(given));
+  RunScore g = score_run({figs(ok), given}, {});
+  EXPECT_FALSE(g.abilities[static_cast<int>(Ability::TrafficSigns)].needs_map);
+  EXPECT_DOUBLE_EQ(g.abilities[static_cast<int>(Ability::TrafficSigns)].value(), 1.0);
   // A successful Traffic_Signs route is counted once, not credited again.
   RunScore one = score_run({figs(ok)}, {});
   EXPECT_DOUBLE_EQ(one.abilities[static_cast<int>(Ability::TrafficSigns)].value(), 1.0);
@@ -274,4 +291,27 @@ TEST(Seeds, SummaryPerVariantOverItsRuns) {
   auto j = variant_summary_json(vs[0]);
   EXPECT_EQ(j["figures"]["driving_score"]["n"], 3);
   EXPECT_TRUE(j["figures"]["ability.Give_Way"]["mean"].is_null());
+}
+
+TEST(RunScore, SuiteDivisorCountsMissingRoutesAsZero) {
+  // Two stored records of a suite of 220: DS and SR over 220, the stored mean beside.
+  std::vector<RouteFigures> rs = {figs(done(0)), figs(failed(1, 50))};
+  RunScore s = score_run(rs, {0, 1}, 220);
+  EXPECT_EQ(s.suite_size, 220);
+  EXPECT_EQ(s.routes_missing, 218);
+  EXPECT_FALSE(s.complete);
+  EXPECT_DOUBLE_EQ(s.driving_score, 150.0 / 220);
+  EXPECT_DOUBLE_EQ(s.success_rate, 1.0 / 220);
+  EXPECT_DOUBLE_EQ(s.driving_score_stored, 75.0);
+  EXPECT_DOUBLE_EQ(s.success_rate_stored, 0.5);
+  // A suite size at or below the planned count changes nothing: the planned routes divide.
+  for (int size : {0, 2, 1}) {
+    RunScore p = score_run(rs, {0, 1, 2}, size);
+    EXPECT_EQ(p.suite_size, 3) << size;
+    EXPECT_EQ(p.routes_missing, 1);
+    EXPECT_DOUBLE_EQ(p.driving_score, 50.0);
+    EXPECT_DOUBLE_EQ(p.driving_score_stored, 75.0);
+  }
+  RunScore none = score_run({}, {0}, 0);
+  EXPECT_TRUE(std::isnan(none.driving_score_stored));
 }
