@@ -6,13 +6,24 @@
 //     source, route_index, route_id, scenario_type, status, score_route, score_penalty,
 //     score_composed, success, efficiency (null when none), comfort (null when none),
 //     num_infractions, infractions {12 Bench2Drive keys: count}, attempt.
-//     Without --json: a table, then per run DS / SR / Efficiency / Comfortness / abilities
-//     (incomplete runs flagged with their missing routes) and per variant mean ± std over seeds.
-//     --summary --json prints {"runs": [...], "variants": [...]} instead of the rows.
-//   criticvla export b2d --db F --run R [--out FILE] [--layout merged|checkpoint] [--no-extras]
-//     Bench2Drive's merged.json (default) or per-run checkpoint JSON (results/b2d_io.h).
+//     Without --json: a table, then per run DS / SR over the suite divisor (missing routes 0)
+//     with the stored records' mean beside, Efficiency / Comfortness / abilities (incomplete runs
+//     flagged with their missing routes) and per variant mean ± std over seeds.
+//     --summary --json prints {"runs": [one run_summary_json() object per run (results/
+//     scoring.h): ds, sr, ds_stored, sr_stored, routes_stored, routes_missing, efficiency,
+//     comfort, abilities, source, ...], "variants": [...]} instead of the rows.
+//   criticvla export b2d --db F --run R [--out FILE] [--layout checkpoint|merged] [--no-extras]
+//                        [--metric-dir DIR]
+//     Bench2Drive's per-run checkpoint JSON (default; what merge_route_json.py reads) or its
+//     merged.json (results/b2d_io.h). --metric-dir also writes DIR/<save_name>/metric_info.json
+//     for every route (results/b2d_metric.h) by driving the route again with the run's agent,
+//     settings and seed (a route's drive is deterministic; the motion is not stored): the drive
+//     must give the stored record's status, scores and comfort, else nothing more is written and
+//     the command fails naming the route. Imported runs have no drive to repeat.
 //   criticvla import b2d FILE --db F [--campaign NAME] [--variant V] [--seed K]
-//     Loads a merged or checkpoint file as a new run (the database is created if missing).
+//                        [--junction-completion J.json] [--suite-size N]
+//     Loads a merged or checkpoint file as a new run (the database is created if missing) and
+//     prints its figures as the report shows them.
 // Read commands open the database ReadOnly (never modified). Every bad input — a missing,
 // corrupt or newer-schema database, an unknown campaign or run, an unreadable or invalid file —
 // is one line on stderr "criticvla: <reason>" and exit code 2.
@@ -27,8 +38,11 @@
 
 #include "apps/commands.h"
 #include "results/b2d_io.h"
+#include "results/b2d_metric.h"
 #include "results/scoring.h"
 #include "results/store.h"
+#include "sim/motion_sample.h"
+#include "worker/route_job.h"
 
 namespace cvla::app {
 
@@ -108,10 +122,11 @@ std::string infraction_summary(const RouteFigures& f) {
 
 std::string ability_line(const RunScore& s) {
   std::string out;
-  for (Ability a : kAllAbilities)
-    out +=
-        fmt::format("{}={} ", ability_name(a), fmt_opt(s.abilities[static_cast<int>(a)].value(), "{:.3f}"));
-  return out + "mean=" + fmt_opt(s.ability_mean, "{:.3f}");
+  for (Ability a : kAllAbilities) {
+    const AbilityScore& x = s.abilities[static_cast<int>(a)];
+    out += fmt::format("{}={} ", ability_name(a), x.needs_map ? "needs-CARLA-map" : fmt_opt(x.value(), "{:.3f}"));
+  }
+  return out + "mean=" + fmt_opt(s.ability_mean, "{:.3f}") + (s.abilities_complete ? "" : " (partial)");
 }
 
 std::string mean_std(const SeedStat& st, double scale, const char* spec) {
@@ -177,31 +192,26 @@ void list_results(const std::string& db, const std::string& campaign, int64_t ru
                         f.success ? "yes" : "no", fmt_opt(f.efficiency, "{:.2f}"),
                         fmt_opt(f.comfort, "{:.3f}"), f.attempt, infraction_summary(f));
       }
-      RunEntry e;
-      e.run_id = r.id;
-      e.variant = r.variant;
-      e.seed = r.seed;
-      e.score = score_run(*figs, r.routes);
+      auto scored = score_stored_run(store, r);
+      if (!scored) return fail(kExitBadInput, scored.message());
+      RunEntry e = std::move(*scored);
       const RunScore& s = e.score;
       std::string missing;
       for (size_t i = 0; i < s.missing.size() && i < 10; ++i)
         missing += (i ? "," : "") + std::to_string(s.missing[i]);
       if (s.missing.size() > 10) missing += ",...";
+      if (missing.empty()) missing = "routes the file does not hold";
       run_lines += fmt::format(
-          "  run {:<4} {:<24} seed {:<4} DS {:6.2f}  SR {:6.2f} %  RC {:6.2f}  eff {:>7} % ({} routes)  "
-          "comfort {} ({} routes)  {}/{} routes{}\n      abilities: {}\n",
-          r.id, "'" + r.variant + "'", r.seed, s.driving_score, 100 * s.success_rate, s.route_completion,
-          fmt_opt(s.efficiency, "{:.2f}"), s.efficiency_routes, fmt_opt(s.comfort, "{:.3f}"),
-          s.comfort_routes, s.present, s.planned, s.complete ? "" : "  INCOMPLETE (missing " + missing + ")",
+          "  run {:<4} {:<24} seed {:<4} DS {:6.2f}  SR {:6.2f} % (x{}; stored records' mean DS {} SR {} %)  "
+          "RC {:6.2f}  eff {:>7} % ({} routes)  comfort {} ({} routes)  {}/{} routes{}\n      abilities: {}\n",
+          r.id, "'" + r.variant + "'", r.seed, s.driving_score, 100 * s.success_rate, s.suite_size,
+          fmt_opt(s.driving_score_stored, "{:.2f}"), fmt_opt(100 * s.success_rate_stored, "{:.2f}"),
+          s.route_completion, fmt_opt(s.efficiency, "{:.2f}"), s.efficiency_routes, fmt_opt(s.comfort, "{:.3f}"),
+          s.comfort_routes, s.present, s.suite_size,
+          s.complete ? "" : fmt::format("  INCOMPLETE ({} missing: {})", s.routes_missing, missing),
           ability_line(s));
-      oj rs;
-      rs["campaign"] = c.id;
-      rs["run"] = r.id;
-      rs["variant"] = r.variant;
-      rs["seed"] = r.seed;
-      rs["suite"] = r.suite;
-      rs["source"] = r.source;
-      rs["score"] = run_score_json(s);
+      oj rs = run_summary_json(r, s);
+      rs["campaign_name"] = c.name;
       run_summaries.push_back(std::move(rs));
       entries.push_back(std::move(e));
     }
@@ -251,6 +261,70 @@ Status write_file(const std::string& path, const std::string& text) {
   return Status::ok();
 }
 
+
+// The route settings of a run as its jobs got them (variant_config {"agent", "settings"}).
+Result<RouteJob> job_of(const RunInfo& run, int route) {
+  const nlohmann::json& c = run.variant_config;
+  if (!c.is_object() || !c.contains("agent") || !c["agent"].is_string())
+    return Status::error(fmt::format("run {}: its variant_config names no agent", run.id));
+  RouteJob job;
+  job.suite = run.suite;
+  job.route = route;
+  job.seed = run.seed;
+  job.agent = c["agent"].get<std::string>();
+  if (auto st = c.find("settings"); st != c.end() && st->is_object())
+    for (const auto& [k, v] : st->items()) job.settings[k] = v.is_string() ? v.get<std::string>() : v.dump();
+  return job;
+}
+
+// Drives every stored route of `run` again and writes its metric_info.json under `dir`. The drive
+// must reproduce the stored record (status, scores, comfort); the first route that does not
+// stops the export with an error naming it.
+Status write_metric_dir(Store& store, const RunInfo& run, const std::string& dir) {
+  if (is_imported(run))
+    return Status::error(fmt::format("run {} was imported from {}: there is no drive to repeat for its "
+                                     "metric files",
+                                     run.id, run_source(run)));
+  auto rs = store.results(run.id);
+  if (!rs) return rs.status();
+  for (const StoredResult& r : *rs) {
+    auto stored = route_figures(r.record);
+    if (!stored) return stored.status();
+    std::string save_name = r.record.value("save_name", std::string());
+    auto job = job_of(run, r.route_index);
+    if (!job) return job.status();
+    job->attempt = r.attempt;
+    std::vector<MetricFrame> frames;
+    auto rec = run_route_job(*job, [&](const World& w, const SensorFrame&, const AgentOutput* out) {
+      if (!out) return;  // a tick without an agent step: the recorder writes nothing either
+      const EgoState& e = w.ego();
+      frames.push_back({motion_sample(e), e.position, e.yaw});
+    });
+    auto where = [&](const std::string& what) {
+      return Status::error(fmt::format("run {} route {}: {}", run.id, r.route_index, what));
+    };
+    if (!rec) return where(rec.message());
+    auto again = route_figures(to_json(*rec));
+    if (!again) return where(again.message());
+    if (again->status != stored->status || again->score != stored->score ||
+        again->route_completion != stored->route_completion || again->comfort != stored->comfort)
+      return where(fmt::format("driving it again gives {} DS {} comfort {}, the stored record {} DS {} comfort {} "
+                               "(the code, model or settings changed since the run); no metric file written",
+                               again->status, again->score, again->comfort, stored->status, stored->score,
+                               stored->comfort));
+    std::vector<MotionSample> samples;
+    for (const auto& f : frames) samples.push_back(f.motion);
+    if (stored->comfort >= 0 && comfort_route_score(samples) != stored->comfort)
+      return where("the samples of the drive do not give the stored comfort; no metric file written");
+    std::string path = b2d_metric_path(dir, save_name);
+    std::error_code ec;
+    std::filesystem::create_directories(std::filesystem::path(path).parent_path(), ec);
+    if (ec) return Status::error(path + ": cannot create its folder (" + ec.message() + ")");
+    if (Status st = write_file(path, b2d_metric_info(frames).dump(4) + "\n"); !st) return st;
+  }
+  return Status::ok();
+}
+
 }  // namespace
 
 void add_results_commands(CLI::App& app) {
@@ -276,7 +350,7 @@ void add_results_commands(CLI::App& app) {
     ex->require_subcommand(1);
     auto* b2d = ex->add_subcommand("b2d", "A run as Bench2Drive JSON (merged.json or checkpoint layout)");
     struct Opts {
-      std::string db, out, layout = "merged";
+      std::string db, out, layout = "checkpoint", metric_dir;
       int64_t run = 0;
       bool no_extras = false;
     };
@@ -284,9 +358,11 @@ void add_results_commands(CLI::App& app) {
     b2d->add_option("--db", o->db, "Results database (SQLite)")->required();
     b2d->add_option("--run", o->run, "Run id")->required()->check(CLI::PositiveNumber);
     b2d->add_option("--out", o->out, "Output file (default: stdout)");
-    b2d->add_option("--layout", o->layout, "merged (default) or checkpoint")
+    b2d->add_option("--layout", o->layout, "checkpoint (default; merge_route_json.py reads it) or merged")
         ->check(CLI::IsMember({"merged", "checkpoint"}));
     b2d->add_flag("--no-extras", o->no_extras, "Drop our 'criticvla' object from the records");
+    b2d->add_option("--metric-dir", o->metric_dir,
+                    "Also write DIR/<save_name>/metric_info.json per route (drives each route again)");
     b2d->callback([o] {
       auto opened = Store::open(o->db, Store::Mode::ReadOnly);
       if (!opened) return fail(kExitBadInput, opened.message());
@@ -296,6 +372,8 @@ void add_results_commands(CLI::App& app) {
                           !o->no_extras);
       if (!j) return fail(kExitBadInput, j.message());
       std::string text = j->dump(4, ' ', false, oj::error_handler_t::replace) + "\n";
+      if (!o->metric_dir.empty())
+        if (Status s = write_metric_dir(**opened, *run, o->metric_dir); !s) return fail(kExitBadInput, s.message());
       if (o->out.empty()) {
         std::cout << text;
         return;
@@ -309,8 +387,9 @@ void add_results_commands(CLI::App& app) {
     im->require_subcommand(1);
     auto* b2d = im->add_subcommand("b2d", "A Bench2Drive merged.json or checkpoint file as a new run");
     struct Opts {
-      std::string file, db, campaign, variant;
+      std::string file, db, campaign, variant, junction;
       uint64_t seed = 0;
+      int suite_size = 0;
     };
     auto o = std::make_shared<Opts>();
     b2d->add_option("FILE", o->file, "Bench2Drive JSON file")->required();
@@ -318,15 +397,28 @@ void add_results_commands(CLI::App& app) {
     b2d->add_option("--campaign", o->campaign, "Campaign name (default: the file's name)");
     b2d->add_option("--variant", o->variant, "Variant name (default: the file's stem)");
     b2d->add_option("--seed", o->seed, "Seed to file the run under (default 0)");
+    b2d->add_option("--junction-completion", o->junction,
+                    "JSON route id -> junction completion from the CARLA map (exact Traffic_Signs)");
+    b2d->add_option("--suite-size", o->suite_size, "Routes of the suite (default 220 for CARLA records)")
+        ->check(CLI::PositiveNumber);
     b2d->callback([o] {
-      auto file = read_b2d_file(o->file);  // validated before the database is touched
+      B2dReadOptions ro;
+      ro.suite_size = o->suite_size;
+      auto file = read_b2d_file(o->file, ro);  // validated before the database is touched
       if (!file) return fail(kExitBadInput, file.message());
+      std::map<int, double> jc;
+      if (!o->junction.empty()) {
+        auto j = read_junction_completion(o->junction, *file);
+        if (!j) return fail(kExitBadInput, j.message());
+        jc = std::move(*j);
+      }
       auto opened = Store::open(o->db, Store::Mode::ReadWrite);
       if (!opened) return fail(kExitBadInput, opened.message());
       B2dImportOptions opt;
       opt.campaign = o->campaign;
       opt.variant = o->variant;
       opt.seed = o->seed;
+      opt.junction_completion = jc;
       auto rep = import_b2d(**opened, *file, o->file, opt);
       if (!rep) return fail(kExitBadInput, rep.message());
       std::string declared;
@@ -335,12 +427,16 @@ void add_results_commands(CLI::App& app) {
                                100 * rep->declared_success_rate.value_or(0));
       if (rep->declared_total)
         declared = fmt::format("; the file's progress says {} routes", *rep->declared_total);
+      const RunScore& s = rep->score;
       std::cout << fmt::format(
-          "imported {}: {} records ({} layout) as run {} of campaign {} '{}'{}; {} stored, {} duplicates "
-          "skipped; Bench2Drive's literal figures (x220): DS {:.3f} SR {:.2f} %{}\n",
+          "imported {}: {} records ({} layout) as run {} of campaign {} '{}'{}{}\n"
+          "  DS {:.3f} SR {:.2f} % over the suite of {} ({} routes missing, counted 0); stored records' mean "
+          "DS {} SR {} %\n  Bench2Drive's literal figures (x220): DS {:.3f} SR {:.2f} %\n  abilities: {}\n",
           o->file, rep->records, rep->layout == B2dLayout::Merged ? "merged" : "checkpoint", rep->run_id,
-          rep->campaign_id, rep->campaign, rep->campaign_created ? " (new)" : "", rep->stored,
-          rep->duplicates, rep->literal.driving_score, 100 * rep->literal.success_rate, declared);
+          rep->campaign_id, rep->campaign, rep->campaign_created ? " (new)" : "", declared, s.driving_score,
+          100 * s.success_rate, s.suite_size, s.routes_missing, fmt_opt(s.driving_score_stored, "{:.3f}"),
+          fmt_opt(100 * s.success_rate_stored, "{:.2f}"), rep->literal.driving_score,
+          100 * rep->literal.success_rate, ability_line(s));
     });
   }
 }

@@ -16,6 +16,7 @@ PKGS=(
   libhdf5-dev
   libgtest-dev libgmock-dev googletest libbenchmark-dev
   sqlite3
+  python3 python3-numpy python3-scipy  # tests/results/b2d_tools_check.py (Bench2Drive rules)
 )
 
 missing=()

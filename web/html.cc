@@ -24,7 +24,10 @@ const char* kCss =
     ".kfs{display:flex;flex-wrap:wrap;gap:8px}.kf{margin:0;width:240px}.kf figcaption{font-size:12px}"
     ".critique{white-space:pre-wrap;font-size:11px;background:#f7f7f7;padding:4px;margin:2px 0}"
     ".holds{color:#070;font-weight:bold}.fails{color:#b00;font-weight:bold}"
-    ".unclear{color:#a60;font-weight:bold}.notrun{color:#777;font-weight:bold}";
+    ".unclear{color:#a60;font-weight:bold}.notrun{color:#777;font-weight:bold}"
+    ".front{display:flex;flex-wrap:wrap;gap:16px;align-items:flex-start}.front main{flex:3 1 560px}"
+    ".front aside{flex:1 1 280px;border:1px solid #ddd;padding:6px}"
+    ".camp{margin:0 0 14px 0}.camp h2{font-size:17px;margin:4px 0}.note{color:#555;font-size:12px}";
 
 const char* kPalette[] = {"#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f"};
 

@@ -65,29 +65,68 @@ std::string cell(const nlohmann::json& v) {
   return "-";
 }
 
-// The scenario success chart: groups per scenario type, one bar per variant.
-H scenario_chart(const std::vector<VariantSummary>& vs) {
+// One column of the per-scenario chart and table: a variant of the campaign (mean over its
+// seeds) or an imported run beside it.
+struct ScenarioSeries {
+  std::string name;
+  std::map<std::string, SeedStat> sr;  // scenario type -> success rate (fraction) over seeds
+  std::map<std::string, int> routes;   // scenario type -> routes (summed over seeds)
+};
+
+ScenarioSeries variant_series(const VariantSummary& v, const std::vector<RunEntry>& entries) {
+  ScenarioSeries s;
+  s.name = v.variant;
+  for (const auto& [name, st] : v.figures)
+    if (name.rfind("scenario.", 0) == 0 && name.size() > 22 &&
+        name.compare(name.size() - 13, 13, ".success_rate") == 0)
+      s.sr[name.substr(9, name.size() - 9 - 13)] = st;
+  for (const auto& e : entries)
+    if (std::find(v.runs.begin(), v.runs.end(), e.run_id) != v.runs.end())
+      for (const auto& [type, sc] : e.score.scenarios) s.routes[type] += sc.routes;
+  return s;
+}
+
+ScenarioSeries imported_series(const RunInfo& run, const RunScore& score) {
+  ScenarioSeries s;
+  s.name = fmt::format("CARLA: {} (run {})", run_source(run), run.id);
+  for (const auto& [type, sc] : score.scenarios) {
+    s.sr[type] = seed_stat({sc.success_rate()});
+    s.routes[type] = sc.routes;
+  }
+  return s;
+}
+
+// The scenario success chart (groups per scenario type, one bar per series) and the same as a
+// table; imported runs sit beside our variants, matched by scenario type (never by route id:
+// a CARLA route and ours share a type, not an id).
+H scenario_section(const std::vector<ScenarioSeries>& series) {
   std::set<std::string> types;
-  for (const auto& v : vs)
-    for (const auto& [name, st] : v.figures)
-      if (name.rfind("scenario.", 0) == 0 && name.size() > 22 &&
-          name.compare(name.size() - 13, 13, ".success_rate") == 0)
-        types.insert(name.substr(9, name.size() - 9 - 13));
-  if (types.empty() || vs.empty()) return "<p>No scenario results.</p>";
+  for (const auto& v : series)
+    for (const auto& [t, st] : v.sr) types.insert(t);
+  if (types.empty() || series.empty()) return "<p>No scenario results.</p>";
   BarChart c;
   c.id = "scenario-chart";
   c.title = "success rate (%), mean over seeds";
   c.aria_label = "Per-scenario success rate";
   c.groups.assign(types.begin(), types.end());
-  for (const auto& v : vs) c.series.push_back(v.variant);
+  for (const auto& v : series) c.series.push_back(v.name);
+  H table = "<div class=\"wrap\"><table id=\"scenario-table\"><thead><tr><th>Scenario type</th>";
+  for (const auto& v : series) table += "<th>" + esc(v.name) + " SR (%)</th><th>routes</th>";
+  table += "</tr></thead><tbody>";
   for (const auto& t : c.groups) {
     c.values.emplace_back();
-    for (const auto& v : vs) {
-      SeedStat st = v.figure("scenario." + t + ".success_rate");
+    table += "<tr><td>" + esc(t) + "</td>";
+    for (const auto& v : series) {
+      auto it = v.sr.find(t);
+      SeedStat st = it == v.sr.end() ? SeedStat() : it->second;
       c.values.back().push_back(st.n == 0 ? NAN : (std::isnan(st.mean) ? 0 : st.mean * 100));
+      auto r = v.routes.find(t);
+      table += "<td>" + (st.n ? num(st.mean * 100) : std::string("-")) + "</td><td>" +
+               (r == v.routes.end() ? std::string("0") : std::to_string(r->second)) + "</td>";
     }
+    table += "</tr>";
   }
-  return bar_chart(c);
+  return "<div class=\"wrap\">" + bar_chart(c) + "</div>" + table + "</tbody></table></div>";
 }
 
 struct CampaignData {
@@ -104,7 +143,7 @@ Result<CampaignData> load_campaign(Store& store, const CampaignInfo& c) {
   if (!rs) return rs.status();
   d.runs = *rs;
   for (const auto& r : d.runs) {
-    auto e = score_stored_run(store, r.id);
+    auto e = score_stored_run(store, r);
     if (!e) return e.status();
     d.entries.push_back(std::move(*e));
   }
@@ -112,7 +151,60 @@ Result<CampaignData> load_campaign(Store& store, const CampaignInfo& c) {
   return d;
 }
 
-H campaign_page(const CampaignData& d, const Paper& paper) {
+bool imported_campaign(const CampaignData& d) {
+  return !d.runs.empty() &&
+         std::all_of(d.runs.begin(), d.runs.end(), [](const RunInfo& r) { return is_imported(r); });
+}
+
+// The runs of a variant with their scores.
+std::vector<std::pair<const RunInfo*, const RunScore*>> variant_runs(const CampaignData& d,
+                                                                     const VariantSummary& v) {
+  std::vector<std::pair<const RunInfo*, const RunScore*>> out;
+  for (size_t i = 0; i < d.runs.size(); ++i)
+    if (std::find(v.runs.begin(), v.runs.end(), d.runs[i].id) != v.runs.end())
+      out.emplace_back(&d.runs[i], &d.entries[i].score);
+  return out;
+}
+
+// "criticvla (sim)" or "CARLA (imported: FILE)" for a variant's runs.
+std::string variant_source(const CampaignData& d, const VariantSummary& v) {
+  std::set<std::string> files;
+  bool ours = false;
+  for (const auto& [run, score] : variant_runs(d, v)) {
+    if (is_imported(*run))
+      files.insert(run_source(*run));
+    else
+      ours = true;
+  }
+  if (files.empty()) return "criticvla (sim)";
+  std::string f;
+  for (const auto& x : files) f += (f.empty() ? "" : ", ") + x;
+  return (ours ? "mixed: criticvla (sim), imported " : "CARLA (imported: ") + f + (ours ? "" : ")");
+}
+
+// "0 of 220" (the most any run of the variant misses, of its suite divisor).
+std::string variant_missing(const CampaignData& d, const VariantSummary& v) {
+  int missing = 0, suite = 0;
+  for (const auto& [run, score] : variant_runs(d, v)) {
+    missing = std::max(missing, score->routes_missing);
+    suite = std::max(suite, score->suite_size);
+  }
+  return fmt::format("{} of {}", missing, suite);
+}
+
+bool variant_needs_map(const CampaignData& d, const VariantSummary& v) {
+  for (const auto& [run, score] : variant_runs(d, v))
+    if (score->abilities[static_cast<int>(Ability::TrafficSigns)].needs_map) return true;
+  return false;
+}
+
+bool variant_abilities_partial(const CampaignData& d, const VariantSummary& v) {
+  for (const auto& [run, score] : variant_runs(d, v))
+    if (!score->abilities_complete) return true;
+  return false;
+}
+
+H campaign_page(const CampaignData& d, const Paper& paper, const std::vector<ScenarioSeries>& beside) {
   H b = fmt::format("<p><a href=\"index.html\">All campaigns</a></p><h1>Campaign {} — {}</h1>",
                     d.info.id, esc(d.info.name));
   std::string tags;
@@ -124,18 +216,23 @@ H campaign_page(const CampaignData& d, const Paper& paper) {
                    tags.empty() ? "-" : esc(tags));
   // Table 1.
   b += "<h2>Leaderboard (Table 1 shape)</h2><p>Our rows: mean ± std (sample, n−1) over seeds; "
-       "n = runs (seeds). DS and Efficiency/Comfortness as in Bench2Drive; SR and Comfortness "
-       "in %.</p>";
+       "n = runs (seeds). DS and SR as Bench2Drive computes them: over the whole suite (220 for "
+       "Bench2Drive's suites and imported runs, else the planned routes), a missing route "
+       "counting 0. The stored records' mean is beside them, labelled. Efficiency/Comfortness as "
+       "in Bench2Drive; SR and Comfortness in %.</p>";
   b += "<div class=\"wrap\"><table id=\"leaderboard\"><thead><tr><th>Method / variant</th>"
-       "<th>Source</th><th>DS</th><th>SR (%)</th><th>Efficiency</th><th>Comfortness</th>"
-       "<th>n</th><th>Status</th></tr></thead><tbody>";
+       "<th>Source</th><th>DS</th><th>SR (%)</th><th>DS (stored records' mean)</th>"
+       "<th>SR (stored records' mean, %)</th><th>Efficiency</th><th>Comfortness</th>"
+       "<th>n</th><th>Routes missing</th><th>Status</th></tr></thead><tbody>";
   for (const auto& v : d.variants) {
     int n = int(v.runs.size());
     b += fmt::format(
-        "<tr class=\"ours\"><td>{}</td><td>criticvla (sim)</td><td>{}</td><td>{}</td><td>{}</td>"
-        "<td>{}</td><td>{}</td><td>{}</td></tr>",
-        esc(v.variant), mean_pm(v.figure("driving_score"), 1), mean_pm(v.figure("success_rate"), 100),
-        mean_pm(v.figure("efficiency"), 1), mean_pm(v.figure("comfort"), 100), n,
+        "<tr class=\"ours\"><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td>"
+        "<td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
+        esc(v.variant), esc(variant_source(d, v)), mean_pm(v.figure("driving_score"), 1),
+        mean_pm(v.figure("success_rate"), 100), mean_pm(v.figure("driving_score_stored"), 1),
+        mean_pm(v.figure("success_rate_stored"), 100), mean_pm(v.figure("efficiency"), 1),
+        mean_pm(v.figure("comfort"), 100), n, variant_missing(d, v),
         v.incomplete_runs ? fmt::format("<span class=\"inc\">incomplete ({} of {} runs)</span>",
                                         v.incomplete_runs, n)
                           : "complete");
@@ -145,8 +242,8 @@ H campaign_page(const CampaignData& d, const Paper& paper) {
     for (const auto& row : t["rows"]) {
       if (!row.is_array() || row.size() < 7) continue;
       b += fmt::format(
-          "<tr class=\"ref\"><td>{}</td><td>CARLA (paper)</td><td>{}</td><td>{}</td><td>{}</td>"
-          "<td>{}</td><td>3</td><td>reference</td></tr>",
+          "<tr class=\"ref\"><td>{}</td><td>CARLA (paper)</td><td>{}</td><td>{}</td><td>-</td><td>-</td>"
+          "<td>{}</td><td>{}</td><td>3</td><td>-</td><td>reference</td></tr>",
           cell(row[0]), cell(row[3]), cell(row[4]), cell(row[5]), cell(row[6]));
     }
   }
@@ -160,9 +257,14 @@ H campaign_page(const CampaignData& d, const Paper& paper) {
   for (const auto& a : order) b += "<th>" + esc(a) + "</th>";
   b += "<th>Mean</th></tr></thead><tbody>";
   for (const auto& v : d.variants) {
-    b += "<tr class=\"ours\"><td>" + esc(v.variant) + "</td><td>criticvla (sim)</td>";
-    for (const auto& a : order) b += "<td>" + mean_pm(v.figure("ability." + a), 100) + "</td>";
-    b += "<td>" + mean_pm(v.figure("ability.mean"), 100) + "</td></tr>";
+    b += "<tr class=\"ours\"><td>" + esc(v.variant) + "</td><td>" + esc(variant_source(d, v)) + "</td>";
+    for (const auto& a : order)
+      b += "<td>" +
+           (a == "Traffic_Signs" && variant_needs_map(d, v) ? std::string("needs CARLA map")
+                                                            : mean_pm(v.figure("ability." + a), 100)) +
+           "</td>";
+    b += "<td>" + mean_pm(v.figure("ability.mean"), 100) +
+         (variant_abilities_partial(d, v) ? " <span class=\"inc\">partial</span>" : "") + "</td></tr>";
   }
   if (paper.ok) {
     for (const auto& row : paper.j["table3_multi_ability"]["rows"]) {
@@ -173,17 +275,32 @@ H campaign_page(const CampaignData& d, const Paper& paper) {
     }
   }
   b += "</tbody></table></div>";
+  if (std::any_of(d.variants.begin(), d.variants.end(), [&](const VariantSummary& v) { return variant_needs_map(d, v); }))
+    b += "<p class=\"note\">needs CARLA map: Bench2Drive credits a failed Traffic_Signs route that passed "
+         "its first junction without a red light or stop; where that junction lies comes from the CARLA "
+         "map, which an imported file does not carry. Import with --junction-completion "
+         "(docs/bench2drive_interop.md) for the exact value; Mean is then over the other abilities "
+         "(partial).</p>";
   b += ablation_tables(d.runs, d.variants, paper.ok ? &paper.j : nullptr);
-  // Chart.
-  b += "<h2>Per-scenario success</h2><div class=\"wrap\">" + scenario_chart(d.variants) + "</div>";
+  // Chart and table, imported CARLA runs beside ours by scenario type.
+  std::vector<ScenarioSeries> series;
+  for (const auto& v : d.variants) series.push_back(variant_series(v, d.entries));
+  series.insert(series.end(), beside.begin(), beside.end());
+  b += "<h2>Per-scenario success</h2>";
+  if (!beside.empty())
+    b += "<p class=\"note\">Imported CARLA runs of this database beside ours, matched by scenario "
+         "type (their route ids are Bench2Drive's, ours are our suite's).</p>";
+  b += scenario_section(series);
   // Runs and routes.
   b += "<h2>Runs</h2>";
   for (const auto& e : d.entries) {
     const RunScore& s = e.score;
-    b += fmt::format("<h3>Run {} — {} seed {}</h3><p>DS {} · SR {}% · {}/{} routes{}</p>", e.run_id,
-                     esc(e.variant), e.seed, num(s.driving_score), num(s.success_rate * 100),
-                     s.present, s.planned,
-                     s.complete ? "" : " <span class=\"inc\">incomplete</span>");
+    b += fmt::format(
+        "<h3>Run {} — {} seed {}</h3><p>DS {} · SR {}% over {} routes · stored records' mean DS {} · "
+        "SR {}% · {}/{} routes{}</p>",
+        e.run_id, esc(e.variant), e.seed, num(s.driving_score), num(s.success_rate * 100), s.suite_size,
+        num(s.driving_score_stored), num(s.success_rate_stored * 100), s.present, s.suite_size,
+        s.complete ? "" : fmt::format(" <span class=\"inc\">incomplete: {} missing</span>", s.routes_missing));
   }
   return b;
 }
@@ -304,62 +421,141 @@ double incbeta(double a, double b, double x) {
   return 1 - bt * incbeta_cf(b, a, 1 - x) / b;
 }
 
+// One metric over the nightly campaigns (oldest first): per-seed values and their statistic.
+struct Trend {
+  std::vector<SeedStat> st;
+  std::vector<std::vector<double>> vals;
+};
+
+Trend nightly_trend(const std::vector<CampaignData>& nightly, const std::string& metric, double scale) {
+  Trend t;
+  for (const auto& d : nightly) {
+    std::vector<double> v;
+    for (const auto& e : d.entries)
+      for (const auto& [k, x] : run_figures(e.score))
+        if (k == metric && !std::isnan(x)) v.push_back(x * scale);
+    t.st.push_back(seed_stat(v));
+    t.vals.push_back(v);
+  }
+  return t;
+}
+
+// The trend as a line with its mean ± std band, a date under each campaign; W x Hh plot area.
+H trend_svg(const Trend& t, const std::vector<CampaignData>& nightly, int W, int Hh, const std::string& id) {
+  const auto& st = t.st;
+  double lo = 1e300, hi = -1e300;
+  for (const auto& s : st)
+    if (s.n) lo = std::min(lo, s.mean - s.std), hi = std::max(hi, s.mean + s.std);
+  if (lo > hi) lo = 0, hi = 1;
+  if (hi - lo < 1e-9) lo -= 1, hi += 1;
+  const int L = 50, T = 10;
+  size_t n = nightly.size();
+  auto X = [&](size_t i) { return L + (n == 1 ? W / 2.0 : double(W) * i / (n - 1)); };
+  auto Y = [&](double v) { return T + Hh - Hh * (v - lo) / (hi - lo); };
+  H svg = fmt::format(
+      "<svg class=\"nightly\"{} xmlns=\"http://www.w3.org/2000/svg\" viewBox=\"0 0 {} {}\" "
+      "width=\"{}\" height=\"{}\"><text x=\"4\" y=\"{}\" font-size=\"10\">{}</text>"
+      "<text x=\"4\" y=\"{}\" font-size=\"10\">{}</text>",
+      id.empty() ? "" : " id=\"" + id + "\"", W + L + 20, Hh + 50, W + L + 20, Hh + 50, T + 8, num(hi), T + Hh,
+      num(lo));
+  std::string band_up, band_dn, line;
+  for (size_t i = 0; i < n; ++i) {
+    if (!st[i].n) continue;
+    band_up += fmt::format("{:.1f},{:.1f} ", X(i), Y(st[i].mean + st[i].std));
+    band_dn = fmt::format("{:.1f},{:.1f} ", X(i), Y(st[i].mean - st[i].std)) + band_dn;
+    line += fmt::format("{:.1f},{:.1f} ", X(i), Y(st[i].mean));
+  }
+  svg += "<polygon points=\"" + band_up + band_dn + "\" fill=\"#1f77b4\" opacity=\"0.2\"/>";
+  svg += "<polyline points=\"" + line + "\" fill=\"none\" stroke=\"#1f77b4\" stroke-width=\"2\"/>";
+  for (size_t i = 0; i < n; ++i)
+    svg += fmt::format("<text x=\"{:.1f}\" y=\"{}\" font-size=\"9\" text-anchor=\"middle\">{}</text>",
+                       X(i), T + Hh + 20, esc(nightly[i].info.started.substr(0, 10)));
+  return svg + "</svg>";
+}
+
 H nightly_page(const std::vector<CampaignData>& nightly) {
   H b = "<p><a href=\"index.html\">All campaigns</a></p><h1>Nightly dashboard</h1>";
   b += "<p>Regression rule: a metric regresses when the newest nightly campaign's mean is below "
        "the previous one's, Welch's t-test on the per-seed values gives p &lt; 0.05, AND the drop "
-       "is larger than max(the two seed standard deviations). Band: mean ± std over seeds.</p>";
+       "is larger than max(the two seed standard deviations). Band: mean ± std over seeds. DS and "
+       "SR over the whole suite, a missing route counting 0.</p>";
   if (nightly.empty()) return b + "<p>No campaigns tagged nightly.</p>";
   struct M { const char* name; const char* label; double scale; };
   const M metrics[] = {{"driving_score", "DS", 1}, {"success_rate", "SR (%)", 100},
                        {"efficiency", "Efficiency", 1}, {"comfort", "Comfortness (%)", 100}};
+  size_t n = nightly.size();
   for (const auto& m : metrics) {
-    std::vector<SeedStat> st;
-    std::vector<std::vector<double>> vals;
-    for (const auto& d : nightly) {
-      std::vector<double> v;
-      for (const auto& e : d.entries)
-        for (const auto& [k, x] : run_figures(e.score))
-          if (k == m.name && !std::isnan(x)) v.push_back(x * m.scale);
-      st.push_back(seed_stat(v));
-      vals.push_back(v);
-    }
-    double lo = 1e300, hi = -1e300;
-    for (const auto& s : st)
-      if (s.n) lo = std::min(lo, s.mean - s.std), hi = std::max(hi, s.mean + s.std);
-    if (lo > hi) lo = 0, hi = 1;
-    if (hi - lo < 1e-9) lo -= 1, hi += 1;
-    const int W = 640, Hh = 200, L = 50, T = 10;
-    size_t n = nightly.size();
-    auto X = [&](size_t i) { return L + (n == 1 ? W / 2.0 : double(W) * i / (n - 1)); };
-    auto Y = [&](double v) { return T + Hh - Hh * (v - lo) / (hi - lo); };
-    H svg = fmt::format(
-        "<svg class=\"nightly\" xmlns=\"http://www.w3.org/2000/svg\" viewBox=\"0 0 {} {}\" "
-        "width=\"{}\" height=\"{}\"><text x=\"4\" y=\"{}\" font-size=\"10\">{}</text>"
-        "<text x=\"4\" y=\"{}\" font-size=\"10\">{}</text>",
-        W + L + 20, Hh + 50, W + L + 20, Hh + 50, T + 8, num(hi), T + Hh, num(lo));
-    std::string band_up, band_dn, line;
-    for (size_t i = 0; i < n; ++i) {
-      if (!st[i].n) continue;
-      band_up += fmt::format("{:.1f},{:.1f} ", X(i), Y(st[i].mean + st[i].std));
-      band_dn = fmt::format("{:.1f},{:.1f} ", X(i), Y(st[i].mean - st[i].std)) + band_dn;
-      line += fmt::format("{:.1f},{:.1f} ", X(i), Y(st[i].mean));
-    }
-    svg += "<polygon points=\"" + band_up + band_dn + "\" fill=\"#1f77b4\" opacity=\"0.2\"/>";
-    svg += "<polyline points=\"" + line + "\" fill=\"none\" stroke=\"#1f77b4\" stroke-width=\"2\"/>";
-    for (size_t i = 0; i < n; ++i)
-      svg += fmt::format("<text x=\"{:.1f}\" y=\"{}\" font-size=\"9\" text-anchor=\"middle\">{}</text>",
-                         X(i), T + Hh + 20, esc(nightly[i].info.started.substr(0, 10)));
-    svg += "</svg>";
-    b += "<h2>" + esc(m.label) + "</h2><div class=\"wrap\">" + svg + "</div>";
+    Trend t = nightly_trend(nightly, m.name, m.scale);
+    b += "<h2>" + esc(m.label) + "</h2><div class=\"wrap\">" + trend_svg(t, nightly, 640, 200, "") + "</div>";
     if (n >= 2) {
-      Comparison c = compare_seeds(vals[n - 2], vals[n - 1]);
+      Comparison c = compare_seeds(t.vals[n - 2], t.vals[n - 1]);
       b += fmt::format("<p class=\"{}\">newest {} vs previous {}: p = {}, {}</p>",
-                       c.regression ? "bad" : "ok", mean_pm(st[n - 1], 1), mean_pm(st[n - 2], 1),
+                       c.regression ? "bad" : "ok", mean_pm(t.st[n - 1], 1), mean_pm(t.st[n - 2], 1),
                        num(c.p, 4), c.regression ? "REGRESSION" : "no regression");
     }
   }
   return b;
+}
+
+// The front page: every campaign's leaderboard summary, newest first, and the nightly DS trend
+// beside it when there are nightly campaigns.
+H index_page(const std::vector<CampaignData>& all, const std::vector<CampaignData>& nightly) {
+  std::vector<const CampaignData*> order;
+  for (const auto& d : all) order.push_back(&d);
+  std::stable_sort(order.begin(), order.end(), [](const CampaignData* a, const CampaignData* b) {
+    return a->info.started != b->info.started ? a->info.started > b->info.started : a->info.id > b->info.id;
+  });
+  H main = "<main><h2>Campaigns, newest first</h2>";
+  if (order.empty()) main += "<p>No campaigns stored.</p>";
+  main += "<div class=\"wrap\"><table id=\"campaigns\"><thead><tr><th>Campaign</th><th>Variant</th><th>Source</th>"
+          "<th>DS</th><th>SR (%)</th><th>Seeds</th><th>Status</th></tr></thead><tbody>";
+  for (const CampaignData* d : order) {
+    std::string tags;
+    for (const auto& t : d->info.tags) tags += (tags.empty() ? "" : ", ") + t;
+    H head = fmt::format("<a href=\"campaign-{}.html\">{}</a><br><span class=\"note\">#{} · {} · {}{}</span>",
+                         d->info.id, esc(d->info.name), d->info.id, esc(d->info.started.substr(0, 10)),
+                         d->info.finished.empty() ? "running" : "finished",
+                         tags.empty() ? "" : " · " + esc(tags));
+    size_t rows = std::max<size_t>(1, d->variants.size());
+    H first = fmt::format("<tr class=\"camp\"><td rowspan=\"{}\">{}</td>", rows, head);
+    if (d->variants.empty()) main += first + "<td colspan=\"6\">no runs</td></tr>";
+    for (size_t i = 0; i < d->variants.size(); ++i) {
+      const VariantSummary& v = d->variants[i];
+      std::string seeds;
+      for (size_t k = 0; k < v.seeds.size(); ++k) seeds += (k ? "," : "") + std::to_string(v.seeds[k]);
+      int n = int(v.runs.size());
+      std::string status = v.incomplete_runs
+                               ? fmt::format("<span class=\"inc\">incomplete ({} of {} runs; {} routes "
+                                             "missing)</span>",
+                                             v.incomplete_runs, n, variant_missing(*d, v))
+                               : (d->info.finished.empty() ? std::string("running") : std::string("complete"));
+      main += (i == 0 ? first : H("<tr>")) +
+              fmt::format("<td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>", esc(v.variant),
+                          esc(variant_source(*d, v)), mean_pm(v.figure("driving_score"), 1),
+                          mean_pm(v.figure("success_rate"), 100), esc(seeds), status);
+    }
+  }
+  main += "</tbody></table></div><p class=\"note\">DS and SR: mean ± std over seeds, over the whole "
+          "suite (a missing route counts 0), as on each campaign's leaderboard.</p></main>";
+  H aside = "<aside id=\"nightly-trend\"><h2>Nightly</h2>";
+  if (nightly.empty()) {
+    aside += "<p>No campaigns tagged nightly.</p>";
+  } else {
+    Trend t = nightly_trend(nightly, "driving_score", 1);
+    const SeedStat& last = t.st.back();
+    aside += fmt::format("<p>DS over {} nightly campaigns; newest {}.</p>", nightly.size(), mean_pm(last, 1)) +
+             trend_svg(t, nightly, 220, 90, "trend-ds");
+    if (nightly.size() >= 2) {
+      Comparison c = compare_seeds(t.vals[t.vals.size() - 2], t.vals.back());
+      aside += fmt::format("<p class=\"{}\">{}</p>", c.regression ? "bad" : "ok",
+                           c.regression ? "REGRESSION against the previous night" : "no regression");
+    }
+    aside += "<p><a href=\"nightly.html\">Nightly dashboard</a></p>";
+  }
+  aside += "</aside>";
+  return "<h1>criticvla results</h1><p><a href=\"nightly.html\">Nightly dashboard</a> · "
+         "<a href=\"reproduction.html\">Reproduction of the paper</a></p><div class=\"front\">" +
+         main + aside + "</div>";
 }
 
 bool has_tag(const CampaignInfo& c, const std::string& t) {
@@ -419,39 +615,39 @@ Result<SiteStats> build_site(Store& store, const std::string& out_dir, const Sit
   Paper paper = load_paper(opt.paper_results);
   auto cs = store.campaigns();
   if (!cs) return cs.status();
-  H index = "<h1>criticvla results</h1><p><a href=\"nightly.html\">Nightly dashboard</a> · "
-            "<a href=\"reproduction.html\">Reproduction of the paper</a></p>"
-            "<div class=\"wrap\"><table id=\"campaigns\"><thead><tr><th>Campaign</th><th>Id</th>"
-            "<th>Started</th><th>Finished</th><th>Runs</th><th>Tags</th></tr></thead><tbody>";
-  std::vector<CampaignData> nightly;
+  std::vector<CampaignData> all;
   for (const auto& c : *cs) {
     auto d = load_campaign(store, c);
     if (!d) return d.status();
-    std::string tags;
-    for (const auto& t : c.tags) tags += (tags.empty() ? "" : ", ") + t;
-    index += fmt::format(
-        "<tr><td><a href=\"campaign-{}.html\">{}</a></td><td>{}</td><td>{}</td><td>{}</td>"
-        "<td>{}</td><td>{}</td></tr>",
-        c.id, esc(c.name), c.id, esc(c.started), c.finished.empty() ? "running" : esc(c.finished),
-        d->runs.size(), esc(tags));
-    H body = campaign_page(*d, paper);
+    all.push_back(std::move(*d));
+  }
+  // Imported CARLA runs go beside our campaigns' per-scenario results.
+  std::vector<ScenarioSeries> imported;
+  for (const auto& d : all)
+    for (size_t i = 0; i < d.runs.size(); ++i)
+      if (is_imported(d.runs[i])) imported.push_back(imported_series(d.runs[i], d.entries[i].score));
+  std::vector<CampaignData> nightly;
+  for (const auto& d : all) {
+    const CampaignInfo& c = d.info;
+    H body = campaign_page(d, paper, imported_campaign(d) ? std::vector<ScenarioSeries>() : imported);
     // Route links per run (replaces the empty run tables' placeholder).
     H links;
-    for (const auto& r : d->runs) {
+    for (const auto& r : d.runs) {
       auto results = store.results(r.id);
       if (!results) return results.status();
       links += fmt::format("<h3>Routes of run {} ({} seed {})</h3><div class=\"wrap\"><table "
-                           "class=\"routes\"><thead><tr><th>Route</th><th>Scenario</th><th>Status"
-                           "</th><th>DS</th><th>RC</th><th>Infractions</th></tr></thead><tbody>",
+                           "class=\"routes\"><thead><tr><th>Route</th><th>Route id</th><th>Scenario</th>"
+                           "<th>Town</th><th>Status</th><th>DS</th><th>RC</th><th>Infractions</th></tr></thead><tbody>",
                            r.id, esc(r.variant), r.seed);
       for (const auto& res : *results) {
         auto f = route_figures(res.record);
         if (!f) continue;
         links += fmt::format(
-            "<tr><td><a href=\"{}\">{}</a></td><td>{}</td><td>{}</td><td>{}</td><td>{}</td>"
+            "<tr><td><a href=\"{}\">{}</a></td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td>"
             "<td>{}</td></tr>",
-            route_page_name(r.id, res.route_index), res.route_index, esc(f->scenario_name),
-            esc(f->status), num(f->score), num(f->route_completion), f->num_infractions);
+            route_page_name(r.id, res.route_index), res.route_index, esc(f->route_id), esc(f->scenario_name),
+            esc(res.record.value("town_name", std::string())), esc(f->status), num(f->score),
+            num(f->route_completion), f->num_infractions);
         if (opt.route_pages) {
           auto log = store.frames(r.id, res.route_index);
           if (!log) return log.status();
@@ -470,15 +666,13 @@ Result<SiteStats> build_site(Store& store, const std::string& out_dir, const Sit
     if (!w) return w;
     ++stats.pages;
     ++stats.campaigns;
-    if (has_tag(c, "nightly")) nightly.push_back(std::move(*d));
+    if (has_tag(c, "nightly")) nightly.push_back(d);
   }
-  index += "</tbody></table></div>";
-  if (cs->empty()) index += "<p>No campaigns stored.</p>";
-  Status w = write_file(fs::path(out_dir) / "index.html", page("criticvla results", index));
-  if (!w) return w;
   std::sort(nightly.begin(), nightly.end(), [](const CampaignData& a, const CampaignData& b) {
     return a.info.started != b.info.started ? a.info.started < b.info.started : a.info.id < b.info.id;
   });
+  Status w = write_file(fs::path(out_dir) / "index.html", page("criticvla results", index_page(all, nightly)));
+  if (!w) return w;
   w = write_file(fs::path(out_dir) / "nightly.html", page("Nightly dashboard", nightly_page(nightly)));
   if (!w) return w;
   ReproductionOptions ro;

@@ -8,6 +8,7 @@
 
 #include <fstream>
 
+#include "leaderboard.h"
 #include "records.h"
 #include "results/scoring.h"
 #include "results/store.h"
@@ -16,6 +17,10 @@ using namespace cvla;
 using cvla::testing::Rec;
 using cvla::testing::record;
 using cvla::testing::TempDir;
+using cvla::testing::Leaderboard;
+using cvla::testing::leaderboard_run;
+using cvla::testing::leaderboard_file;
+using cvla::testing::jc_json;
 
 namespace {
 
@@ -331,12 +336,6 @@ TEST(ImportB2d, ValidationErrorsAreOneLineAndWriteNothing) {
 // failures before, at and after their junction.
 namespace {
 
-const char* kLbTypes[] = {"Accident",           "HighwayCutIn",
-                          "ParkingCutIn",       "InvadingTurn",
-                          "SignalizedJunctionLeftTurn", "VanillaNonSignalizedTurnEncounterStopsign",
-                          "PedestrianCrossing", "YieldToEmergencyVehicle",
-                          "T_Junction",         "ConstructionObstacleTwoWays"};
-
 // Bench2Drive's ability lists for the types above (tools/ability_benchmark.py, spec 6.3),
 // written out again here so the test does not read ours.
 std::vector<std::string> lb_abilities(const std::string& t) {
@@ -347,38 +346,6 @@ std::vector<std::string> lb_abilities(const std::string& t) {
   if (t == "SignalizedJunctionLeftTurn") return {"Merging", "Traffic_Signs"};
   if (t == "PedestrianCrossing") return {"Emergency_Brake", "Traffic_Signs"};
   return {"Traffic_Signs"};  // the Vanilla turn, T_Junction
-}
-
-struct Leaderboard {
-  std::vector<nlohmann::json> records;
-  std::map<int, double> jc;  // junction completion of every route (what the CARLA map gives)
-};
-
-Leaderboard leaderboard_run() {
-  Leaderboard lb;
-  const double jcs[] = {0.25, 0.5, 0.3};  // RC 30 passes the first, not the second, ties the third
-  for (int k = 0; k < 40; ++k) {
-    if (k % 10 == 7) continue;  // routes that never produced a record
-    Rec r;
-    r.route = 3000 + 7 * k;
-    r.type = kLbTypes[k % 10];
-    r.criticvla = false;
-    r.min_speed = {80.0 + k, 120.5};
-    switch (k % 6) {
-      case 0: break;                                        // success
-      case 1: r.events = {{"collisions_vehicle", 1}}; break;  // Completed, not a success
-      case 2: r.rc = 30; break;                             // failed, clean: credit by junction
-      case 3: r.rc = 80; r.events = {{"collisions_pedestrian", 1}}; break;
-      case 4: r.rc = 70; r.events = {{"red_light", 1}}; break;
-      case 5: r.rc = 55; r.events = {{"stop_infraction", 1}}; r.fail = "Agent got blocked";
-              r.events["vehicle_blocked"] = 1; break;
-    }
-    lb.jc[r.route] = jcs[k % 3];
-    nlohmann::json j = record(r);
-    j["index"] = static_cast<int>(lb.records.size());
-    lb.records.push_back(j);
-  }
-  return lb;
 }
 
 struct Expected {
@@ -416,19 +383,6 @@ Expected bench2drive(const Leaderboard& lb, bool with_map) {
   return e;
 }
 
-nlohmann::ordered_json leaderboard_file(const Leaderboard& lb) {
-  nlohmann::ordered_json j;
-  j["_checkpoint"]["global_record"] = nlohmann::ordered_json::object();
-  j["_checkpoint"]["progress"] = {220, 220};
-  j["_checkpoint"]["records"] = lb.records;
-  j["entry_status"] = "Finished";
-  j["eligible"] = true;
-  j["sensors"] = {"carla_camera"};
-  j["values"] = nlohmann::ordered_json::array();
-  j["labels"] = nlohmann::ordered_json::array();
-  return j;
-}
-
 nlohmann::ordered_json merged_file(const Leaderboard& lb) {
   Expected e = bench2drive(lb, false);
   nlohmann::ordered_json j;
@@ -439,12 +393,6 @@ nlohmann::ordered_json merged_file(const Leaderboard& lb) {
   j["driving score"] = e.ds;
   j["success rate"] = e.sr;
   j["eval num"] = lb.records.size();
-  return j;
-}
-
-nlohmann::ordered_json jc_json(const std::map<int, double>& jc) {
-  nlohmann::ordered_json j = nlohmann::ordered_json::object();
-  for (const auto& [id, v] : jc) j[std::to_string(id)] = v;
   return j;
 }
 
