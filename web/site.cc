@@ -456,7 +456,7 @@ H trend_svg(const Trend& t, const std::vector<CampaignData>& nightly, int W, int
       "<svg class=\"nightly\"{} xmlns=\"http://www.w3.org/2000/svg\" viewBox=\"0 0 {} {}\" "
       "width=\"{}\" height=\"{}\"><text x=\"4\" y=\"{}\" font-size=\"10\">{}</text>"
       "<text x=\"4\" y=\"{}\" font-size=\"10\">{}</text>",
-      id.empty() ? "" : " id=\"" + id + "\"", W + L + 20, Hh + 50, W + L + 20, Hh + 50, T + 8, num(hi), T + Hh,
+      id.empty() ? "" : " id=\"" + id + "\"", W + L + 40, Hh + 50, W + L + 40, Hh + 50, T + 8, num(hi), T + Hh,
       num(lo));
   std::string band_up, band_dn, line;
   for (size_t i = 0; i < n; ++i) {

@@ -110,9 +110,16 @@ TEST(ResultsCli, ImportListExportRoundTripAndBadInput) {
   auto s = nlohmann::json::parse(sum.out);
   EXPECT_DOUBLE_EQ(s["runs"][0]["score"]["driving_score"].get<double>(), ds / 2);
   EXPECT_EQ(s["runs"][0]["score"]["complete"], true);
+  // One summary object per run (results/scoring.h run_summary_json).
+  EXPECT_DOUBLE_EQ(s["runs"][0]["ds"].get<double>(), ds / 2);
+  EXPECT_DOUBLE_EQ(s["runs"][0]["ds_stored"].get<double>(), ds / 2);
+  EXPECT_EQ(s["runs"][0]["routes_stored"], 2);
+  EXPECT_EQ(s["runs"][0]["routes_missing"], 0);
+  EXPECT_EQ(s["runs"][0]["source"], "smoke_merged.json");
+  EXPECT_TRUE(s["runs"][0]["abilities"].is_object());
   EXPECT_EQ(s["variants"][0]["figures"]["driving_score"]["n"], 1);
 
-  Cli ex = run("export b2d --db " + db + " --run 1");
+  Cli ex = run("export b2d --db " + db + " --run 1 --layout merged");
   ASSERT_EQ(ex.code, 0) << ex.err;
   auto out = nlohmann::json::parse(ex.out);
   EXPECT_EQ(out["eval num"], 2);
@@ -121,7 +128,8 @@ TEST(ResultsCli, ImportListExportRoundTripAndBadInput) {
   EXPECT_EQ(out["_checkpoint"]["records"][0], r7);
   EXPECT_EQ(out["_checkpoint"]["records"][1], r11);
   std::string exported = d.file("again.json");
-  ASSERT_EQ(run("export b2d --db " + db + " --run 1 --layout checkpoint --out " + exported).code, 0);
+  ASSERT_EQ(run("export b2d --db " + db + " --run 1 --out " + exported).code, 0);  // checkpoint: the default
+  EXPECT_EQ(nlohmann::json::parse(slurp(exported))["_checkpoint"]["records"][0]["index"], 7);
   EXPECT_EQ(before, fingerprint(db)) << "read commands modified the database";
 
   Cli im2 = run("import b2d " + exported + " --db " + db + " --campaign mine --variant v2 --seed 4");

@@ -102,6 +102,23 @@ void expect_same_figures(const RunScore& a, const RunScore& b) {
   EXPECT_EQ(a.complete, b.complete);
 }
 
+// Files that import_b2d() must refuse: a one-line error "FILE: ..." containing `want`.
+struct Case {
+  std::string name;
+  nlohmann::ordered_json j;
+  std::string want;
+};
+void expect_refused(Fixture& f, const std::vector<Case>& cases) {
+  for (const auto& c : cases) {
+    std::string file = f.write(c.name, c.j);
+    auto rep = import_b2d(*f.store, file);
+    ASSERT_FALSE(rep.is_ok()) << c.name;
+    EXPECT_EQ(rep.message().rfind(file + ": ", 0), 0u) << rep.message();
+    EXPECT_NE(rep.message().find(c.want), std::string::npos) << rep.message();
+    EXPECT_EQ(rep.message().find('\n'), std::string::npos) << rep.message();
+  }
+}
+
 }  // namespace
 
 TEST(ExportB2d, MergedLayout) {
@@ -276,11 +293,6 @@ TEST(ImportB2d, ValidationErrorsAreOneLineAndWriteNothing) {
   Fixture f(varied());
   auto base = *export_b2d(*f.store, f.run, B2dLayout::Merged);
   auto ckpt = *export_b2d(*f.store, f.run, B2dLayout::Checkpoint);
-  struct Case {
-    std::string name;
-    nlohmann::ordered_json j;
-    std::string want;
-  };
   std::vector<Case> cases;
   auto c1 = base;
   c1["_checkpoint"]["records"][1].erase("scores");
@@ -311,14 +323,7 @@ TEST(ImportB2d, ValidationErrorsAreOneLineAndWriteNothing) {
   auto c9 = base;
   c9["_checkpoint"]["records"][0]["infractions"]["red_light"] = {1};
   cases.push_back({"redlight.json", c9, "infractions.red_light' must hold strings only"});
-  for (const auto& c : cases) {
-    std::string file = f.write(c.name, c.j);
-    auto rep = import_b2d(*f.store, file);
-    ASSERT_FALSE(rep.is_ok()) << c.name;
-    EXPECT_EQ(rep.message().rfind(file + ": ", 0), 0u) << rep.message();
-    EXPECT_NE(rep.message().find(c.want), std::string::npos) << rep.message();
-    EXPECT_EQ(rep.message().find('\n'), std::string::npos) << rep.message();
-  }
+  expect_refused(f, cases);
   std::string notjson = f.dir.file("bad.json");
   std::ofstream(notjson) << "{\"_checkpoint\": [1, 2,";
   auto r1 = import_b2d(*f.store, notjson);
@@ -483,11 +488,6 @@ TEST(ImportB2d, JunctionCompletionMakesTrafficSignsExact) {
 TEST(ImportB2d, BadLeaderboardInputIsOneLineAndStoresNothing) {
   Leaderboard lb = leaderboard_run();
   Fixture f({});
-  struct Case {
-    std::string name;
-    nlohmann::ordered_json j;
-    std::string want;
-  };
   std::vector<Case> cases;
   auto other = leaderboard_file(lb);
   other["_checkpoint"]["progress"] = {36, 44};
@@ -506,14 +506,7 @@ TEST(ImportB2d, BadLeaderboardInputIsOneLineAndStoresNothing) {
   auto noscores = leaderboard_file(lb);
   noscores["_checkpoint"]["records"][3].erase("scores");
   cases.push_back({"noscores.json", noscores, "record 3: route record RouteScenario_3021_rep0: field 'scores' is missing"});
-  for (const auto& c : cases) {
-    std::string file = f.write(c.name, c.j);
-    auto rep = import_b2d(*f.store, file);
-    ASSERT_FALSE(rep.is_ok()) << c.name;
-    EXPECT_EQ(rep.message().rfind(file + ": ", 0), 0u) << rep.message();
-    EXPECT_NE(rep.message().find(c.want), std::string::npos) << rep.message();
-    EXPECT_EQ(rep.message().find('\n'), std::string::npos) << rep.message();
-  }
+  expect_refused(f, cases);
   // Junction-completion files: unknown route, out of [0, 1], not a number, a needed route left out.
   std::string file = f.write("lb.json", leaderboard_file(lb));
   auto parsed = read_b2d_file(file);

@@ -240,6 +240,27 @@ TEST(Nightly, WelchMatchesReference) {
   EXPECT_FALSE(c.regression);
 }
 
+// Headless Chromium on a page of the site (no network, a fresh profile): its DOM after load,
+// and a screenshot at 1200x900 that must be a real image.
+std::string chromium_flags(const TempDir& t) {
+  return fmt::format(
+      "/usr/bin/chromium --headless --no-sandbox --disable-gpu --disable-quic --no-first-run "
+      "--disable-background-networking --disable-component-update --disable-sync "
+      "--user-data-dir={}",
+      q(t.file("profile")));
+}
+Ran chromium_dom(const TempDir& t, const std::string& file) {
+  return run_cmd(fmt::format("timeout 120 {} --dump-dom {} 2>/dev/null", chromium_flags(t), q("file://" + file)));
+}
+void expect_screenshot(const TempDir& t, const std::string& file, const std::string& shot) {
+  std::string log = shot + ".log";
+  Ran s = run_cmd(fmt::format("timeout 120 {} --screenshot={} --window-size=1200,900 {} >{} 2>&1", chromium_flags(t),
+                              q(shot), q("file://" + file), q(log)));
+  EXPECT_EQ(s.rc, 0) << slurp(log);
+  ASSERT_TRUE(fs::exists(shot)) << slurp(log);
+  EXPECT_GT(fs::file_size(shot), 1000u);
+}
+
 TEST(Report, HeadlessChromiumRendersTablesAndChart) {
   if (!fs::exists("/usr/bin/chromium")) GTEST_SKIP() << "/usr/bin/chromium is not installed";
   TempDir t;
@@ -247,13 +268,7 @@ TEST(Report, HeadlessChromiumRendersTablesAndChart) {
   std::string out = t.file("site");
   Ran r = run_cmd(fmt::format("{} report --db {} --out {}", CVLA_BINARY, q(db), q(out)));
   ASSERT_EQ(r.rc, 0) << r.out;
-  std::string flags = fmt::format(
-      "/usr/bin/chromium --headless --no-sandbox --disable-gpu --disable-quic --no-first-run "
-      "--disable-background-networking --disable-component-update --disable-sync "
-      "--user-data-dir={}",
-      q(t.file("profile")));
-  std::string url = "file://" + out + "/campaign-1.html";
-  Ran dom = run_cmd(fmt::format("timeout 120 {} --dump-dom {} 2>/dev/null", flags, q(url)));
+  Ran dom = chromium_dom(t, out + "/campaign-1.html");
   ASSERT_EQ(dom.rc, 0) << dom.out;
   EXPECT_NE(dom.out.find("id=\"leaderboard\""), std::string::npos);
   EXPECT_NE(dom.out.find("id=\"abilities\""), std::string::npos);
@@ -262,13 +277,84 @@ TEST(Report, HeadlessChromiumRendersTablesAndChart) {
   EXPECT_NE(dom.out.find("82.50 ± 24.75"), std::string::npos);
   EXPECT_NE(dom.out.find("CARLA (paper)"), std::string::npos);
   EXPECT_EQ(dom.out.find("<script>alert"), std::string::npos);
-  std::string shot = t.file("shot.png");
-  std::string log = t.file("shot.log");
-  Ran s = run_cmd(fmt::format("timeout 120 {} --screenshot={} --window-size=1200,900 {} >{} 2>&1",
-                              flags, q(shot), q(url), q(log)));
-  EXPECT_EQ(s.rc, 0) << slurp(log);
-  ASSERT_TRUE(fs::exists(shot)) << slurp(log);
-  EXPECT_GT(fs::file_size(shot), 1000u);
+  expect_screenshot(t, out + "/campaign-1.html", t.file("shot.png"));
+}
+
+}  // namespace
+}  // namespace cvla
+
+namespace cvla {
+namespace {
+
+// The front page: every campaign's leaderboard summary, newest first, links, and the nightly
+// trend beside it (two nightly campaigns and "main" from make_db in one database).
+std::string front_db(const TempDir& t) {
+  std::string db = make_db(t);
+  auto s = Store::open(db, Store::Mode::ReadWrite);
+  EXPECT_TRUE(s) << s.message();
+  for (int night = 0; night < 2; ++night) {
+    CampaignInfo c;
+    c.name = fmt::format("nightly-{}", night);
+    c.tags = {"nightly"};
+    c.started = fmt::format("2026-12-{:02d}T00:00:00Z", 10 + night);
+    auto cid = (*s)->create_campaign(c);
+    EXPECT_TRUE(cid) << cid.message();
+    for (uint64_t seed = 0; seed < 2; ++seed) {
+      int64_t run = add_run(**s, *cid, "nightly", seed, {1});
+      Rec rec;
+      rec.route = 1;
+      rec.rc = 60 + 10 * night + 5 * seed;
+      put(**s, run, testing::record(rec));
+    }
+    EXPECT_TRUE((*s)->finish_campaign(*cid));
+  }
+  return db;
+}
+
+TEST(Report, FrontPageShowsEachLeaderboardNewestFirstWithTheNightlyTrend) {
+  TempDir t;
+  std::string db = front_db(t);
+  std::string out = t.file("site");
+  Ran r = run_cmd(fmt::format("{} report --db {} --out {}", CVLA_BINARY, q(db), q(out)));
+  ASSERT_EQ(r.rc, 0) << r.out;
+  std::string index = slurp(out + "/index.html");
+  size_t n1 = index.find("campaign-3.html"), n0 = index.find("campaign-2.html"), m = index.find("campaign-1.html");
+  ASSERT_NE(m, std::string::npos);
+  EXPECT_LT(n1, n0) << "newest first";
+  EXPECT_LT(n0, m);
+  EXPECT_NE(index.find("<td>base</td><td>criticvla (sim)</td><td>82.50 ± 24.75</td><td>75.00 ± 35.36</td><td>0,1</td>"
+                       "<td>complete</td>"),
+            std::string::npos)
+      << "variant, source, DS, SR, seeds, status";
+  EXPECT_NE(index.find("incomplete (1 of 1 runs; 1 of 2 routes missing)"), std::string::npos);
+  EXPECT_NE(index.find("id=\"nightly-trend\""), std::string::npos);
+  EXPECT_NE(index.find("<svg class=\"nightly\" id=\"trend-ds\""), std::string::npos);
+  EXPECT_NE(index.find("newest 72.50 ± 3.54"), std::string::npos) << "DS of the newest night";
+  EXPECT_NE(index.find("href=\"nightly.html\""), std::string::npos);
+  EXPECT_EQ(index.find("<script"), std::string::npos);
+  // No nightly campaigns: the aside says so.
+  TempDir t2;
+  std::string plain = make_db(t2);
+  ASSERT_EQ(run_cmd(fmt::format("{} report --db {} --out {}", CVLA_BINARY, q(plain), q(t2.file("s")))).rc, 0);
+  EXPECT_NE(slurp(t2.file("s") + "/index.html").find("No campaigns tagged nightly."), std::string::npos);
+}
+
+TEST(Report, HeadlessChromiumRendersTheFrontPage) {
+  if (!fs::exists("/usr/bin/chromium")) GTEST_SKIP() << "/usr/bin/chromium is not installed";
+  TempDir t;
+  std::string db = front_db(t);
+  std::string out = t.file("site");
+  Ran r = run_cmd(fmt::format("{} report --db {} --out {}", CVLA_BINARY, q(db), q(out)));
+  ASSERT_EQ(r.rc, 0) << r.out;
+  Ran dom = chromium_dom(t, out + "/index.html");
+  ASSERT_EQ(dom.rc, 0) << dom.out;
+  EXPECT_NE(dom.out.find("id=\"campaigns\""), std::string::npos);
+  EXPECT_NE(dom.out.find("id=\"nightly-trend\""), std::string::npos);
+  EXPECT_NE(dom.out.find("<polyline"), std::string::npos);
+  EXPECT_NE(dom.out.find("82.50 ± 24.75"), std::string::npos);
+  std::string shot = t.file("front.png");
+  expect_screenshot(t, out + "/index.html", shot);
+  if (const char* keep = std::getenv("CVLA_KEEP_SCREENSHOT")) fs::copy_file(shot, keep, fs::copy_options::overwrite_existing);
 }
 
 }  // namespace
