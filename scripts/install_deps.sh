@@ -19,6 +19,7 @@ PKGS=(
   libgtest-dev libgmock-dev googletest libbenchmark-dev
   sqlite3
   slurm-wlm slurmctld slurmd slurm-client munge
+  python3 python3-scipy  # tests/results/b2d_tools_check.py (Bench2Drive rules)
 )
 # kubectl for the offline check of `campaign k8s` (tests/slurm): Debian's kubernetes-client, unless a
 # kubectl is installed already (another package's kubectl would conflict with it).
