@@ -19,7 +19,11 @@ struct AgentContext {
   // agent.* keys of --set / the job, prefix removed, as raw text: the agent reads them once,
   // through its settings_schema() (SettingsDecl::read), into its own settings struct.
   std::map<std::string, std::string> settings;
-  uint64_t seed = 0;
+  uint64_t seed = 0;       // the agent's own stream (derived from the route's seed)
+  uint64_t route_seed = 0;  // the route's seed as the job gives it
+  // Which route this is (what a remote policy server is told; agents must not drive by it).
+  std::string suite, scenario_type;
+  int route_index = -1;
 };
 
 struct AgentOutput {

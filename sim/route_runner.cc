@@ -81,6 +81,10 @@ RouteRecord run_route(const WorldSetup& setup, const RouteMeta& meta, Agent& age
   AgentContext ctx;
   ctx.route = &world.route();
   ctx.seed = derive_seed(opt.seed, "agent");
+  ctx.route_seed = opt.seed;
+  ctx.suite = meta.suite;
+  ctx.route_index = meta.index;
+  ctx.scenario_type = meta.scenario_type;
   for (const auto& [k, v] : opt.settings)
     if (k.rfind("agent.", 0) == 0) ctx.settings[k.substr(6)] = v;
   Status ast;

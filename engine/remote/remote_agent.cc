@@ -71,7 +71,10 @@ class RemoteAgent : public Agent {
     controller_ = PlanController(cc);
     episode_ = EpisodeInfo{};
     episode_.route = ctx.route;
-    episode_.seed = ctx.seed;
+    episode_.seed = ctx.route_seed;
+    episode_.suite = ctx.suite;
+    episode_.route_index = ctx.route_index;
+    episode_.scenario_type = ctx.scenario_type;
     every_ = 20 / info.hz;
     steps_ = queries_ = texts_ = critiques_ = 0;
     sent_ = ActionKind::Any;
