@@ -48,27 +48,8 @@ struct Car {
   bool on_road = false;  // on a lane of the ego's current road
 };
 
-// Like CARLA's traffic manager, a background car brakes for the ego standing in its course: SUMO
-// does not see the externally moved ego as a foe inside junctions, so without this a car with
-// the right of way drives into an ego that is (legally or not) in its path. Returns the speed
-// that stops it kYieldGap short of the ego, or -1 when its course ahead is clear.
-constexpr double kYieldDecel = 4.0;      // m/s^2 it plans to brake at
-constexpr double kYieldGap = 1.0;        // m kept to the ego
-constexpr double kYieldEgoMargin = 0.3;  // m around the ego's box
 double yield_speed(const World& w, const Car& c) {
-  const EgoState& ego = w.ego();
-  const double look = c.speed * c.speed / (2.0 * kYieldDecel) + 2.0 * c.speed + 8.0;
-  if ((ego.position - c.xy).norm() > look + c.half_length + ego.half_length + 5.0) return -1;
-  double s0 = 0;
-  const Polyline course = w.vehicle_course(c.id, c.half_length, &s0);
-  if (course.size() < 2) return -1;
-  const OrientedBox eb{ego.position, ego.yaw, ego.half_length + kYieldEgoMargin, ego.half_width + kYieldEgoMargin};
-  for (double ds = 0.5; ds <= look && s0 + ds <= course.length(); ds += 0.5) {
-    const double s = s0 + ds;
-    const OrientedBox cb{course.at(s), course.heading_at(s), c.half_length, c.half_width};
-    if (boxes_overlap(cb, eb)) return std::sqrt(2.0 * kYieldDecel * std::max(0.0, ds - kYieldGap));
-  }
-  return -1;
+  return ego_yield_speed(w, c.id, c.xy, c.speed, c.half_length, c.half_width);
 }
 
 struct Junction {
@@ -92,6 +73,29 @@ struct Source {
 };
 
 }  // namespace
+
+// Like CARLA's traffic manager, a car brakes for the ego standing in its course: SUMO does not
+// see the externally moved ego as a foe inside junctions, so without this a car with the right
+// of way drives into an ego that is (legally or not) in its path.
+constexpr double kYieldDecel = 4.0;      // m/s^2 it plans to brake at
+constexpr double kYieldGap = 1.0;        // m kept to the ego
+constexpr double kYieldEgoMargin = 0.3;  // m around the ego's box
+double ego_yield_speed(const World& w, const std::string& id, const Vec2& centre, double speed, double half_length,
+                       double half_width) {
+  const EgoState& ego = w.ego();
+  const double look = speed * speed / (2.0 * kYieldDecel) + 2.0 * speed + 8.0;
+  if ((ego.position - centre).norm() > look + half_length + ego.half_length + 5.0) return -1;
+  double s0 = 0;
+  const Polyline course = w.vehicle_course(id, half_length, &s0);
+  if (course.size() < 2) return -1;
+  const OrientedBox eb{ego.position, ego.yaw, ego.half_length + kYieldEgoMargin, ego.half_width + kYieldEgoMargin};
+  for (double ds = 0.5; ds <= look && s0 + ds <= course.length(); ds += 0.5) {
+    const double s = s0 + ds;
+    const OrientedBox cb{course.at(s), course.heading_at(s), half_length, half_width};
+    if (boxes_overlap(cb, eb)) return std::sqrt(2.0 * kYieldDecel * std::max(0.0, ds - kYieldGap));
+  }
+  return -1;
+}
 
 struct BackgroundTraffic::Impl {
   BackgroundConfig cfg;

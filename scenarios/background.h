@@ -66,6 +66,12 @@ struct BackgroundConfig {
   std::vector<std::string> closed_lanes;
 };
 
+// The speed that stops SUMO vehicle `id` (box centre, speed, half sizes) a metre short of the
+// ego standing in its course ahead, as CARLA's traffic manager brakes for it; -1 when its course
+// is clear. Background cars and flow cars that respect vehicles use it.
+double ego_yield_speed(const World& w, const std::string& id, const Vec2& centre, double speed, double half_length,
+                       double half_width);
+
 class BackgroundTraffic : public ScenarioHooks {
  public:
   // `seed` should mix the route's seed and the run seed (make_route_hooks does).

@@ -180,7 +180,6 @@ Status LaneStream::spawn(Rng& rng) {
                           fmt::format("{:.2f}", speed));
     libsumo::Vehicle::setLaneChangeMode(id, 0);
     libsumo::Vehicle::setSpeed(id, speed);
-    if (ignore_everything) libsumo::Vehicle::setSpeedMode(id, 32);
   } catch (const std::exception& e) {
     return Status::error(fmt::format("stream {}: {}", prefix, e.what()));
   }
@@ -222,10 +221,7 @@ Status LaneStream::tick(const World& w, Rng& rng) {
         libsumo::Vehicle::remove(id);
         continue;
       }
-      if (ignore_everything) {
-        for (const auto& c : w.contacts())
-          if (c.other_id == id) libsumo::Vehicle::setSpeedMode(id, 31);
-      } else if (int li = w.lanes().find(lane); li >= 0 && l == lane) {
+      if (int li = w.lanes().find(lane); li >= 0 && l == lane) {
         const bool detected = ego_ahead_in_lane(w, w.lanes().lane(li), *a);
         auto it = std::find(braking_.begin(), braking_.end(), id);
         const bool braking = it != braking_.end();

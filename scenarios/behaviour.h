@@ -78,11 +78,11 @@ struct PosedVehicle {
 };
 
 // A scripted stream of vehicles on one lane (B-oncoming of the TwoWays scenarios, and any
-// lane flow): cars spawn at `source_pos` of `lane` whenever the previous one is U(gap_lo, gap_hi)
-// metres past the source, drive at `speed` (SUMO car-following: they brake for what is ahead)
-// and are deleted past `sink_pos` (or when they leave the lane). Unless they ignore everything,
-// they also brake to a stop for the ego when any part of it is in their lane ahead within
-// 10 m + 1.6 s x speed (the spec's B-oncoming detection), and drive on once it is not: SUMO's own
+// lane flow that yields; the ignore-everything B-flows are family_junction_common's): cars spawn
+// at `source_pos` of `lane` whenever the previous one is U(gap_lo, gap_hi) metres past the
+// source, drive at `speed` (SUMO car-following: they brake for what is ahead) and are deleted
+// past `sink_pos` (or when they leave the lane). They also brake to a stop for the ego when any
+// part of it is in their lane ahead within 10 m + 1.6 s x speed (the spec's B-oncoming detection), and drive on once it is not: SUMO's own
 // car-following cannot do that for an ego that faces them (it sees the ego as a leader driving
 // away at the ego's speed, its body reaching 4.9 m toward them), so without this they run into an
 // ego that comes toward them.
@@ -93,7 +93,6 @@ class LaneStream {
   double source_pos = 0, sink_pos = 0;
   double gap_lo = 30, gap_hi = 60;
   double speed = 13.89;
-  bool ignore_everything = false;  // speed mode 32 (no safe gap / right of way) until first contact
   Status start(Rng& rng);
   Status tick(const World& w, Rng& rng);
   void stop();  // deletes every car of the stream

@@ -11,6 +11,7 @@
 
 #include "core/hash.h"
 #include "scenarios/b2d_routes.h"
+#include "sim/world.h"
 
 namespace cvla::jx {
 
@@ -233,6 +234,15 @@ Polyline lane_shape(const std::string& lane) {
 
 double yaw_to_sumo_angle(double yaw) { return pymod(90.0 - rad2deg(yaw), 360.0); }
 
+// SUMO speed modes of flow cars. Constant velocity ignores everything (0). Respecting vehicles:
+// safe speed behind leaders, acceleration and deceleration limits, foes already inside the
+// junction (bit 5 clear); red lights (bit 4) and right of way at signs (bit 3) stay ignored, as
+// the traffic manager's ignore_lights / ignore_signs at 100 % leave them.
+constexpr int kFlowConstantMode = 0, kFlowRespectMode = 7;
+// Ticks after its insertion (or its move into a junction lane) during which a flow car's box is
+// not yet where the script put it: no collision is read from it then.
+constexpr int kFlowSettleTicks = 2;
+
 // A vehicle path through the network as lanes with their start metres.
 struct LanePath {
   Polyline line;
@@ -356,6 +366,9 @@ struct ScriptedScenario::Impl {
     std::set<std::string> alive;
     std::map<std::string, std::pair<std::string, double>> moves;  // deferred moveTo into a junction lane
     std::map<std::string, int> prefill_tick;                       // pre-filled cars: tick they were added
+    bool constant = true;                     // constant velocity, until the flow's first collision
+    std::map<std::string, int> settled;       // tick from which a car's box counts for collisions
+    std::map<std::string, double> set_speed;  // respecting vehicles: the last speed given
   };
   int tick = 0;
   // SUMO vehicles waiting for insertion: queued by add() and not yet inserted. SUMO lists a
@@ -367,7 +380,6 @@ struct ScriptedScenario::Impl {
     return pending.count(id) || (a != added_tick.end() && a->second == tick);
   }
   std::vector<FlowRun> flows;
-  std::set<std::string> normal;  // flow cars back to normal driving after a contact
   // Blocker.
   bool blocker_present = false;
   double blocker_near = -1;
@@ -573,12 +585,14 @@ struct ScriptedScenario::Impl {
       double pos = std::clamp(at - f.path.start[i], 0.1, f.path.length[i] - 0.1);
       libsumo::Vehicle::add(id, route_id(edges), type, "now", idx, fmt::format("{:.2f}", pos), "0");
     }
-    libsumo::Vehicle::setSpeedMode(id, 0);
+    libsumo::Vehicle::setSpeedMode(id, f.constant ? kFlowConstantMode : kFlowRespectMode);
     libsumo::Vehicle::setSpeed(id, f.spec.speed);
     libsumo::Vehicle::setLaneChangeMode(id, 0);
     f.alive.insert(id);
+    f.settled[id] = tick + kFlowSettleTicks;
     added_tick[id] = tick;
     log->flow_spawned++;
+    if (!f.constant) log->flow_spawned_after_switch.push_back(id);
   }
   void flows_trigger() {
     for (auto& f : flows) {
@@ -626,6 +640,8 @@ struct ScriptedScenario::Impl {
             continue;
           }
           f.prefill_tick.erase(id);
+          f.settled.erase(id);
+          f.set_speed.erase(id);
           it = f.alive.erase(it);  // gone (arrived, removed)
           continue;
         }
@@ -637,6 +653,7 @@ struct ScriptedScenario::Impl {
         if (mv != f.moves.end()) {  // into its place inside the junction
           libsumo::Vehicle::moveTo(id, mv->second.first, mv->second.second);
           f.moves.erase(mv);
+          f.settled[id] = tick + kFlowSettleTicks;
           ++it;
           continue;
         }
@@ -645,6 +662,8 @@ struct ScriptedScenario::Impl {
         double ps = f.path.s_of(lane, pos);
         if (ps >= f.s1 - 2.0) {
           libsumo::Vehicle::remove(id);
+          f.settled.erase(id);
+          f.set_speed.erase(id);
           it = f.alive.erase(it);
           continue;
         }
@@ -676,14 +695,66 @@ struct ScriptedScenario::Impl {
       }
     }
     log->flow_max_alive = std::max(log->flow_max_alive, alive_total);
-    // A flow car (or the runner) that touched the ego drives normally from then on.
-    for (const auto& c : w.contacts()) {
-      if (normal.count(c.other_id) || !ids.count(c.other_id)) continue;
-      bool ours = std::any_of(flows.begin(), flows.end(), [&](const FlowRun& f) { return f.alive.count(c.other_id) > 0; });
-      if (!ours) continue;
-      libsumo::Vehicle::setSpeedMode(c.other_id, 31);
-      libsumo::Vehicle::setSpeed(c.other_id, -1);
-      normal.insert(c.other_id);
+    flows_switch(w);
+    for (auto& f : flows)
+      if (!f.constant) flow_respect(w, f);
+  }
+  // A flow car's world box, once settled where the script put it (nullptr before, or unknown).
+  const ActorState* settled_box(const FlowRun& f, const std::string& id,
+                                const std::unordered_map<std::string, const ActorState*>& actors) const {
+    auto st = f.settled.find(id);
+    if (!ids.count(id) || f.moves.count(id) || (st != f.settled.end() && tick < st->second)) return nullptr;
+    auto a = actors.find(id);
+    return a == actors.end() ? nullptr : a->second;
+  }
+  // scenario_runner's ActorFlow gives each car a collision sensor whose first event switches the
+  // whole flow: here a contact of a flow car with the ego (Box2D) or its box overlapping any other
+  // actor's (SUMO cars among themselves are not in Box2D).
+  void flows_switch(const World& w) {
+    std::unordered_map<std::string, const ActorState*> actors;
+    for (const auto& a : w.actors()) actors[a.id] = &a;
+    std::unordered_set<std::string> unsettled;  // flow cars not where the script put them yet
+    for (const auto& f : flows)
+      for (const auto& id : f.alive)
+        if (!settled_box(f, id, actors)) unsettled.insert(id);
+    for (size_t k = 0; k < flows.size(); ++k) {
+      FlowRun& f = flows[k];
+      if (!f.constant || !f.spec.switch_on_collision) continue;
+      std::string car, other;
+      for (const auto& c : w.contacts())
+        if (f.alive.count(c.other_id) && !unsettled.count(c.other_id)) {
+          car = c.other_id, other = "ego";
+          break;
+        }
+      for (auto it = f.alive.begin(); car.empty() && it != f.alive.end(); ++it) {
+        const ActorState* a = settled_box(f, *it, actors);
+        if (!a) continue;
+        for (const auto& b : w.actors())
+          if (b.id != *it && !unsettled.count(b.id) && boxes_overlap(a->box, b.box)) {
+            car = *it, other = b.id;
+            break;
+          }
+      }
+      if (car.empty()) continue;
+      f.constant = false;
+      log->flow_switches.push_back({static_cast<int>(k), w.time(), car, other});
+      for (const auto& id : f.alive)
+        if (ids.count(id)) libsumo::Vehicle::setSpeedMode(id, kFlowRespectMode);
+    }
+  }
+  // After the switch: the flow speed as the traffic manager's desired speed, SUMO's car
+  // following behind leaders, and a stop short of the ego standing in a car's course.
+  void flow_respect(const World& w, FlowRun& f) {
+    for (const auto& a : w.actors()) {
+      if (!f.alive.count(a.id) || !ids.count(a.id) || f.moves.count(a.id)) continue;
+      double target = f.spec.speed;
+      const double vy = ego_yield_speed(w, a.id, a.box.center, a.speed, a.box.half_length, a.box.half_width);
+      if (vy >= 0) target = std::min(target, vy);
+      auto last = f.set_speed.find(a.id);
+      if (last != f.set_speed.end() && std::abs(last->second - target) <= 0.05) continue;
+      libsumo::Vehicle::setSpeedMode(a.id, kFlowRespectMode);
+      libsumo::Vehicle::setSpeed(a.id, target);
+      f.set_speed[a.id] = target;
     }
   }
 

@@ -6,7 +6,8 @@
 //   - a red-light runner / priority violator (emergency class, 60 km/h, checks off, TTA start,
 //     placed so that it reaches the conflict point when the ego does);
 //   - B-flow scripted streams (U(interval) gaps, constant flow_speed, optionally pre-filled,
-//     ignoring everything until their first contact with the ego);
+//     ignoring everything until the first collision of any of their cars; then the whole flow
+//     respects vehicles);
 //   - a blocker car that leaves 10 s after the ego comes near;
 //   - a highway cut-in (speed-matched ramp car, scripted 2 s lane change at 0.8 v_ego);
 //   - watching scripted walkers / cyclists (WorldSetup.scripted, started by the world when the ego
@@ -98,6 +99,10 @@ struct FlowSpec {
   double speed = 10, gap_lo = 15, gap_hi = 30;
   bool prefill = false;
   bool prefill_junction = true;    // pre-fill places cars inside junctions too
+  // scenario_runner's ActorFlow: the first collision of any car of the flow (with the ego or
+  // anything else) turns constant velocity off for every car of it; from then on they, and the
+  // cars it spawns later, brake for vehicles and queue (lights and signs still ignored).
+  bool switch_on_collision = true;
 };
 
 struct BlockerSpec {
@@ -190,6 +195,15 @@ struct ScenarioLog {
   std::vector<Spawn> flow_spawns;
   int flow_max_alive = 0;
   bool flow_crossed_ego_route = false;    // a flow car was within 1.5 m of the ego route
+  // The flow-wide switch: when a flow's first collision happened, its car and what it hit
+  // ("ego" or an actor id); the cars each flow spawned after it.
+  struct FlowSwitch {
+    int flow = 0;
+    double time = -1;
+    std::string car, other;
+  };
+  std::vector<FlowSwitch> flow_switches;
+  std::vector<std::string> flow_spawned_after_switch;
   bool blocker_present = false, blocker_gone = false;
   double blocker_ego_near_time = -1;
   bool cutin_started = false, cutin_done = false;

@@ -245,6 +245,10 @@ Result<RouteDefinition> build_bicycle_flow(const ScenarioParams& p) {
   f.gap_lo = fp.gap_lo;
   f.gap_hi = fp.gap_hi;
   f.prefill = true;
+  // scenario_runner's BicycleFlow has no collision sensor, but CARLA's physics stop a bicycle at
+  // what it hits and the stream piles up behind it; our SUMO bicycles are kinematic and would ride
+  // through the ego, so the flow-wide switch stands in for that (docs/scenario_fidelity.md).
+  f.switch_on_collision = true;
   ScenarioScript sc;
   sc.trigger_s = std::round(g.uniform(6, 8) * 10) / 10;
   sc.timeout = true;

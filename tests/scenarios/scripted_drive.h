@@ -1,5 +1,6 @@
-// Drives a route definition with the cruise agent (its default settings, camera off) and hands
-// every tick to a watcher together with the scripted scenario's log (family tests share it).
+// Drives a route definition with the cruise agent (its default settings, camera off; at most
+// `max_ticks`) and hands every tick to a watcher together with the scripted scenario's log
+// (family tests share it).
 #pragma once
 #include <functional>
 #include <map>
@@ -23,7 +24,7 @@ struct Outcome {
 
 using Watch = std::function<void(const World&, const jx::ScenarioLog&, std::map<std::string, double>&)>;
 
-inline Outcome drive(const RouteDefinition& d, const Watch& watch = {}) {
+inline Outcome drive(const RouteDefinition& d, const Watch& watch = {}, int max_ticks = kMaxTicks) {
   Outcome o;
   CruiseAgent agent;
   RunOptions opt;
@@ -31,6 +32,7 @@ inline Outcome drive(const RouteDefinition& d, const Watch& watch = {}) {
   opt.settings = d.default_settings;
   opt.render_camera = false;
   opt.cache_dir = default_cache_dir();
+  opt.max_ticks = max_ticks;
   std::unique_ptr<ScenarioHooks> hooks = d.make_hooks ? d.make_hooks() : nullptr;
   jx::ScriptedScenario* sc = jx::scripted_scenario(hooks.get());
   static const jx::ScenarioLog kEmpty;
