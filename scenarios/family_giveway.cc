@@ -160,7 +160,9 @@ class YieldBehaviour : public MidblockBehaviour {
     ego_lane = w.route()[0].lane_id;
     bg->close_lane(ego_lane, true);
     try {
-      libsumo::Vehicle::setSpeedMode(ev, 6);  // its own short-range braking only
+      // scenario_runner drives it with CARLA's constant-velocity agent: at its target speed at once
+      // (no acceleration limit), braking only for what is close ahead (the deceleration limit).
+      libsumo::Vehicle::setSpeedMode(ev, 4);
     } catch (const std::exception& e) {
       return Status::error(fmt::format("YieldToEmergencyVehicle: {}", e.what()));
     }
@@ -176,7 +178,8 @@ class YieldBehaviour : public MidblockBehaviour {
       return Status::ok();
     }
     const EgoState& e = w.ego();
-    double target = std::min(e.speed + 25.0, 30.0);
+    // The ego's speed + 25 m/s (the original's km/h + 25 * 3.6), up to the type's 40 m/s.
+    double target = e.speed + 25.0;
     try {
       auto leader = libsumo::Vehicle::getLeader(ev, 10.0 + 0.15 * a->speed);
       if (!leader.first.empty() && leader.second < 10.0 + 0.15 * a->speed) target = 0.0;

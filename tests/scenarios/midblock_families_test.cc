@@ -369,7 +369,7 @@ TEST(MidblockFamilies, InvadersCrossTheCentreLineIntoTheEgoLane) {
   EXPECT_TRUE(collided_with(d.events, "sc_invader"));
 }
 
-TEST(MidblockFamilies, TheEmergencyVehicleComesFromBehindFasterThanTheEgo) {
+TEST(MidblockFamilies, TheEmergencyVehicleComesFromBehindAtTheEgoSpeedPlus25) {
   int idx = first_of("YieldToEmergencyVehicle");
   bool behind = false, faster = false;
   Drive d = drive(idx, [&](const World& w, const RouteCriteria&) {
@@ -377,7 +377,8 @@ TEST(MidblockFamilies, TheEmergencyVehicleComesFromBehindFasterThanTheEgo) {
     if (!a) return;
     EXPECT_EQ(a->role, ActorRole::Emergency);
     if (on_route(w, a->box.center).s < on_route(w, w.ego().position).s - 5) behind = true;
-    if (a->speed > w.ego().speed + 3) faster = true;
+    // At the ego's speed + 25 m/s from its start, as the constant-velocity agent of the original.
+    if (a->speed > w.ego().speed + 20) faster = true;
   });
   EXPECT_TRUE(behind);
   EXPECT_TRUE(faster);
