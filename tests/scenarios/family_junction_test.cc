@@ -19,22 +19,14 @@
 #include "sim/route_runner.h"
 #include "sim/world.h"
 #include "tests/scenarios/scripted_drive.h"
+#include "tests/scenarios/type_route.h"
 
 using namespace cvla;
 
 namespace {
 
 RouteDefinition build(const std::string& type, int variant, uint64_t seed = 0) {
-  const ScenarioType* t = find_scenario_type(type);
-  EXPECT_NE(t, nullptr) << type;
-  if (!t) return {};
-  ScenarioParams p;
-  p.type = type;
-  p.variant = variant;
-  p.seed = seed;
-  auto r = t->build(p);
-  EXPECT_TRUE(r.is_ok()) << type << " " << variant << ": " << r.message();
-  return r.is_ok() ? *r : RouteDefinition{};
+  return cvla::testing::type_route(type, variant, seed);
 }
 
 using cvla::testing::drive;

@@ -16,6 +16,7 @@
 #include "scenarios/family_junction_common.h"
 #include "sim/world.h"
 #include "tests/scenarios/scripted_drive.h"
+#include "tests/scenarios/type_route.h"
 
 using namespace cvla;
 using cvla::testing::drive;
@@ -24,16 +25,8 @@ using cvla::testing::Watch;
 
 namespace {
 
-RouteDefinition build(const std::string& type, int variant) {
-  const ScenarioType* t = find_scenario_type(type);
-  EXPECT_NE(t, nullptr) << type;
-  if (!t) return {};
-  ScenarioParams p;
-  p.type = type;
-  p.variant = variant;
-  auto r = t->build(p);
-  EXPECT_TRUE(r.is_ok()) << type << ": " << r.message();
-  return r.is_ok() ? *r : RouteDefinition{};
+RouteDefinition build(const std::string& type, int variant, uint64_t seed = 0) {
+  return cvla::testing::type_route(type, variant, seed);
 }
 
 bool is_flow_car(const std::string& id) { return id.rfind("sc_flow", 0) == 0 || id.rfind("sc_bike", 0) == 0; }
