@@ -81,9 +81,9 @@ constexpr double kYieldDecel = 4.0;      // m/s^2 it plans to brake at
 constexpr double kYieldGap = 1.0;        // m kept to the ego
 constexpr double kYieldEgoMargin = 0.3;  // m around the ego's box
 double ego_yield_speed(const World& w, const std::string& id, const Vec2& centre, double speed, double half_length,
-                       double half_width) {
+                       double half_width, double look) {
   const EgoState& ego = w.ego();
-  const double look = speed * speed / (2.0 * kYieldDecel) + 2.0 * speed + 8.0;
+  if (look < 0) look = speed * speed / (2.0 * kYieldDecel) + 2.0 * speed + 8.0;
   if ((ego.position - centre).norm() > look + half_length + ego.half_length + 5.0) return -1;
   double s0 = 0;
   const Polyline course = w.vehicle_course(id, half_length, &s0);

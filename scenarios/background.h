@@ -68,9 +68,10 @@ struct BackgroundConfig {
 
 // The speed that stops SUMO vehicle `id` (box centre, speed, half sizes) a metre short of the
 // ego standing in its course ahead, as CARLA's traffic manager brakes for it; -1 when its course
-// is clear. Background cars and flow cars that respect vehicles use it.
+// is clear up to `look` metres (< 0: its braking distance + 2 s + 8 m). Background cars and flow
+// cars that respect vehicles use it; the emergency vehicle as its bounding-box hazard check.
 double ego_yield_speed(const World& w, const std::string& id, const Vec2& centre, double speed, double half_length,
-                       double half_width);
+                       double half_width, double look = -1);
 
 class BackgroundTraffic : public ScenarioHooks {
  public:

@@ -160,9 +160,9 @@ class YieldBehaviour : public MidblockBehaviour {
     ego_lane = w.route()[0].lane_id;
     bg->close_lane(ego_lane, true);
     try {
-      // scenario_runner drives it with CARLA's constant-velocity agent: at its target speed at once
-      // (no acceleration limit), braking only for what is close ahead (the deceleration limit).
-      libsumo::Vehicle::setSpeedMode(ev, 4);
+      // scenario_runner drives it with CARLA's constant-velocity agent: its velocity is set, not
+      // reached, so no acceleration or deceleration limit (and no SUMO safe gap: see running()).
+      libsumo::Vehicle::setSpeedMode(ev, 0);
     } catch (const std::exception& e) {
       return Status::error(fmt::format("YieldToEmergencyVehicle: {}", e.what()));
     }
@@ -178,11 +178,21 @@ class YieldBehaviour : public MidblockBehaviour {
       return Status::ok();
     }
     const EgoState& e = w.ego();
-    // The ego's speed + 25 m/s (the original's km/h + 25 * 3.6), up to the type's 40 m/s.
-    double target = e.speed + 25.0;
+    // The ego's speed + 25 m/s (the original's km/h + 25 * 3.6), up to the type's 40 m/s; a
+    // vehicle within 10 m + 0.15 s * v ahead makes it take that vehicle's speed at once (the
+    // constant-velocity agent's hazard speed). The ego is found by its box in the EV's course (the
+    // agent's bounding-box detection: SUMO's leader misses an ego changing lanes across it).
+    double target = std::min(e.speed + 25.0, 40.0);
     try {
-      auto leader = libsumo::Vehicle::getLeader(ev, 10.0 + 0.15 * a->speed);
-      if (!leader.first.empty() && leader.second < 10.0 + 0.15 * a->speed) target = 0.0;
+      const double reach = 10.0 + 0.15 * a->speed;
+      const double ego_along = std::max(0.0, heading_vec(a->box.yaw).dot(e.velocity));
+      if (ego_yield_speed(w, ev, a->box.center, a->speed, a->box.half_length, a->box.half_width, reach) >= 0)
+        target = std::min(target, ego_along);
+      auto leader = libsumo::Vehicle::getLeader(ev, reach);
+      if (!leader.first.empty() && leader.first != "ego" && leader.second < reach) {
+        const ActorState* l = actor(w, leader.first);
+        target = std::min(target, l ? l->speed : 0.0);
+      }
       libsumo::Vehicle::setSpeed(ev, target);
     } catch (const std::exception& ex) {
       return Status::error(fmt::format("YieldToEmergencyVehicle: {}", ex.what()));
