@@ -70,9 +70,12 @@ cvla_module(cvla_model engine/model cvla_engine cvla_core "${TORCH_LIBRARIES}")
 cvla_module(cvla_dataset engine/dataset cvla_engine cvla_core hdf5::hdf5)
 cvla_module(cvla_train engine/train cvla_model cvla_engine cvla_core "${TORCH_LIBRARIES}")
 cvla_module(cvla_results results cvla_core SQLite::SQLite3)
-cvla_module(cvla_coordinator coordinator cvla_results cvla_core cppzmq Threads::Threads
+# The coordinator <-> worker wire (messages, the job identity, the Link and its ZeroMQ skin).
+cvla_module(cvla_protocol protocol cvla_core cppzmq)
+cvla_module(cvla_coordinator coordinator cvla_protocol cvla_results cvla_core cppzmq Threads::Threads
   tomlplusplus::tomlplusplus)
-cvla_module(cvla_worker worker cvla_dataset cvla_scenarios cvla_engine cvla_sim cvla_core cppzmq Threads::Threads)
+cvla_module(cvla_worker worker cvla_protocol cvla_dataset cvla_scenarios cvla_engine cvla_sim cvla_core cppzmq
+  Threads::Threads)
 cvla_module(cvla_web web cvla_results cvla_core)
 cvla_module(cvla_bench bench cvla_worker cvla_scenarios cvla_engine cvla_sim cvla_web cvla_results
   cvla_core)
@@ -108,6 +111,7 @@ cvla_tests(model cvla_model cvla_engine cvla_core)
 cvla_tests(dataset cvla_dataset cvla_worker cvla_scenarios cvla_engine cvla_sim cvla_core)
 cvla_tests(train cvla_train cvla_model cvla_engine cvla_core)
 cvla_tests(results cvla_results cvla_core)
+cvla_tests(protocol cvla_protocol cvla_core)
 cvla_tests(coordinator cvla_coordinator cvla_worker cvla_results cvla_scenarios cvla_engine cvla_sim
   cvla_core)
 cvla_tests(web cvla_web cvla_results cvla_core)

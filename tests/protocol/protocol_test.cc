@@ -8,9 +8,8 @@
 
 #include <random>
 
-#include "coordinator/protocol.h"
-#include "coordinator/zmq_skin.h"
-#include "worker/job_exec.h"
+#include "protocol/protocol.h"
+#include "protocol/zmq_skin.h"
 
 namespace cvla::proto {
 namespace {
@@ -240,44 +239,6 @@ TEST(Protocol, JobIds) {
   EXPECT_EQ(route, 5);
   for (const char* bad : {"", ":", "1:", ":2", "a:1", "1:b", "1:2:3", "-1:2", "1:-2", "1 :2", "99999999999999999999999:1"})
     EXPECT_FALSE(parse_job_id(bad, &run, &route)) << bad;
-}
-
-TEST(JobExec, UnknownKindsAreErrorsAndFaultHooksAreStripped) {
-  Job j;
-  j.id = "1:0";
-  j.kind = "annotate";
-  auto o = cvla::execute_job(j);
-  EXPECT_FALSE(o.ok);
-  EXPECT_EQ(o.error_class, "unknown_kind");
-  EXPECT_NE(o.text.find("annotate"), std::string::npos);
-
-  j.kind = "noop";  // the job's identity in an empty, valid record; no simulation
-  j.suite = "smoke";
-  j.route = 3;
-  j.seed = 7;
-  j.agent = "cruise";
-  auto n = cvla::execute_job(j);
-  ASSERT_TRUE(n.ok) << n.text;
-  EXPECT_EQ(n.record["index"], 3);
-  EXPECT_EQ(n.record["status"], "Perfect");
-  EXPECT_EQ(n.record["criticvla"]["suite"], "smoke");
-  EXPECT_EQ(n.record["criticvla"]["seed"], 7);
-
-  j.kind = "route";
-  j.route = 4;
-  j.attempt = 2;
-  j.settings = {{"sim.crash_worker", "1"}, {"sim.crash_worker_route", "4"}, {"sim.crash_worker_attempts", "2"},
-                {"agent.speed", "6"}, {"sim.duplicate_result", "1"}};
-  auto h = cvla::fault_hooks(j);
-  EXPECT_TRUE(h.crash);
-  EXPECT_TRUE(h.duplicate_result);
-  EXPECT_FALSE(h.hang);
-  j.attempt = 3;  // past crash_worker_attempts
-  EXPECT_FALSE(cvla::fault_hooks(j).crash);
-  j.attempt = 1;
-  j.route = 5;  // another route
-  EXPECT_FALSE(cvla::fault_hooks(j).crash);
-  EXPECT_EQ(cvla::without_fault_hooks(j.settings), (std::map<std::string, std::string>{{"agent.speed", "6"}}));
 }
 
 }  // namespace

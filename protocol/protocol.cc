@@ -1,62 +1,8 @@
-// The coordinator <-> worker wire protocol (version 1), header-only so the coordinator library
-// and the worker library both use it without either linking the other.
-//
-// Transport: one ROUTER at the coordinator, one DEALER per worker (ZeroMQ). Every message is one
-// frame holding a JSON object (at the ROUTER it arrives as [routing id, body]). Every body has
-//   "version": kProtocolVersion   and   "type": one of the types below.
-//
-//   ready      worker -> coord   {worker, host, pid, kinds: ["route"], job_id: running job or "",
-//                                 slots (optional): jobs it may hold at once, running + queued;
-//                                 absent = 1 (a worker from before prefetch), queued (optional):
-//                                 the ids it holds queued behind job_id, in the order it runs them}
-//   job        coord  -> worker  {job: {id, kind, suite, route, seed, agent, settings{}, attempt,
-//                                 timeout_s}, heartbeat_s, dead_beats}
-//   heartbeat  both directions   {job_id: running job or "" (worker), heartbeat_s, dead_beats (coord)}
-//   result     worker -> coord   {job_id, record: the route record JSON (sim/route_record.h),
-//                                 frames (optional): the route's keyframe log (worker/keyframes.h)}
-//   ack        coord  -> worker  {job_id}: the result is durably stored; the worker may forget it
-//   error      both directions   {job_id (may be ""), class, text, fatal}
-//                                class: protocol | bad_input | unknown_kind | crash | timeout | busy
-//                                (busy: the worker already holds `slots` jobs; the job was not taken)
-//   stop       coord  -> worker  {text}: the campaign is over, exit 0
-//
-// Contract:
-// - decode() never throws and never crashes on any byte string; it returns a one-line error
-//   naming the offending field. A body of another protocol version decodes to an error whose
-//   text starts with "protocol version" (the receiver answers with a fatal "error").
-// - encode(decode(x)) keeps every field the type defines; unknown extra fields are ignored
-//   (forward-compatible additions within a version).
-// - Job ids are "<run id>:<route index>": stable across coordinator restarts on the same store,
-//   so a result from a worker that outlived a coordinator can still be matched.
-// - Prefetch (credits): the coordinator keeps at most `slots` jobs outstanding at a worker (sent,
-//   no result or error yet); the worker runs them one at a time in the order they arrived, so the
-//   next job starts without waiting for a round trip. `slots` and `queued` are additions within
-//   version 1: an older coordinator ignores them, and an older worker gets one job at a time.
-//   A job's timeout_s counts from when the worker starts it, not from when it arrived.
-// - A job's `kind` names what to run; only "route" (one route evaluation) exists now. A worker
-//   answers an unknown kind with error class "unknown_kind".
-#pragma once
-#include <cstdint>
-#include <map>
-#include <nlohmann/json.hpp>
-#include <optional>
-#include <string>
-#include <string_view>
-#include <vector>
-
-#include "core/status.h"
+#include "protocol/protocol.h"
 
 namespace cvla::proto {
 
-constexpr int kProtocolVersion = 1;
-// Bodies above this size are refused before parsing (a route record is a few KiB).
-constexpr size_t kMaxBodyBytes = 16u << 20;
-// The most jobs a worker may announce it holds at once (`slots` in ready).
-constexpr int kMaxSlots = 1024;
-
-enum class Type { Ready, Job, Heartbeat, Result, Ack, Error, Stop };
-
-inline const char* to_string(Type t) {
+const char* to_string(Type t) {
   switch (t) {
     case Type::Ready: return "ready";
     case Type::Job: return "job";
@@ -69,61 +15,19 @@ inline const char* to_string(Type t) {
   return "?";
 }
 
-inline std::optional<Type> type_from_string(std::string_view s) {
-  for (Type t : {Type::Ready, Type::Job, Type::Heartbeat, Type::Result, Type::Ack, Type::Error, Type::Stop})
+std::optional<Type> type_from_string(std::string_view s) {
+  for (Type t : kAllTypes)
     if (s == to_string(t)) return t;
   return std::nullopt;
 }
 
-// Everything a worker needs to run one job.
-struct Job {
-  std::string id;              // "<run id>:<route index>"
-  std::string kind = "route";  // what to run; only "route" so far
-  std::string suite;
-  int route = 0;
-  uint64_t seed = 0;
-  std::string agent;
-  std::map<std::string, std::string> settings;  // agent.* / sim.* keys, as `--set`
-  int attempt = 1;
-  double timeout_s = 0;  // wall-clock limit of the job on the worker; 0 = none
-
-  bool operator==(const Job& o) const {
-    return id == o.id && kind == o.kind && suite == o.suite && route == o.route && seed == o.seed &&
-           agent == o.agent && settings == o.settings && attempt == o.attempt && timeout_s == o.timeout_s;
-  }
-};
-
-struct Message {
-  Type type = Type::Heartbeat;
-  int version = kProtocolVersion;
-  // ready
-  std::string worker, host;
-  int64_t pid = 0;
-  std::vector<std::string> kinds;
-  int slots = 0;                     // jobs it may hold; 0 = not announced (one at a time)
-  std::vector<std::string> queued;   // job ids held behind job_id, in run order
-  // job
-  Job job;
-  // liveness parameters the coordinator imposes (job, heartbeat from the coordinator); 0 = unset
-  double heartbeat_s = 0;
-  int dead_beats = 0;
-  // ready / heartbeat (worker's running job), result, ack, error
-  std::string job_id;
-  // result
-  nlohmann::json record;
-  nlohmann::json frames;  // null when the worker sent none
-  // error / stop
-  std::string error_class, text;
-  bool fatal = false;
-};
-
-inline Message make(Type t) {
+Message make(Type t) {
   Message m;
   m.type = t;
   return m;
 }
 
-inline Message make_error(const std::string& job_id, const std::string& cls, const std::string& text, bool fatal) {
+Message make_error(const std::string& job_id, const std::string& cls, const std::string& text, bool fatal) {
   Message m = make(Type::Error);
   m.job_id = job_id;
   m.error_class = cls;
@@ -132,21 +36,17 @@ inline Message make_error(const std::string& job_id, const std::string& cls, con
   return m;
 }
 
-inline nlohmann::json job_to_json(const Job& j) {
-  nlohmann::json o;
-  o["id"] = j.id;
-  o["kind"] = j.kind;
-  o["suite"] = j.suite;
-  o["route"] = j.route;
-  o["seed"] = j.seed;
-  o["agent"] = j.agent;
-  o["settings"] = j.settings;
-  o["attempt"] = j.attempt;
-  o["timeout_s"] = j.timeout_s;
-  return o;
+namespace {
+
+nlohmann::json job_to_json(const Job& j) {
+  return {{"id", j.id},       {"kind", j.kind},         {"suite", j.suite},
+          {"route", j.route}, {"seed", j.seed},         {"agent", j.agent},
+          {"settings", j.settings}, {"attempt", j.attempt}, {"timeout_s", j.timeout_s}};
 }
 
-inline std::string encode(const Message& m) {
+}  // namespace
+
+std::string encode(const Message& m) {
   nlohmann::json o;
   o["version"] = m.version;
   o["type"] = to_string(m.type);
@@ -191,7 +91,7 @@ inline std::string encode(const Message& m) {
   return o.dump();
 }
 
-namespace detail {
+namespace {
 
 // Typed field readers: each returns an error naming the field when it is missing or mistyped.
 struct Reader {
@@ -256,9 +156,9 @@ struct Reader {
   }
 };
 
-}  // namespace detail
+}  // namespace
 
-inline Result<Message> decode(std::string_view body) {
+Result<Message> decode(std::string_view body) {
   if (body.size() > kMaxBodyBytes) return Status::error("malformed message: body larger than 16 MiB");
   nlohmann::json o = nlohmann::json::parse(body.begin(), body.end(), nullptr, /*allow_exceptions=*/false);
   if (o.is_discarded()) return Status::error("malformed message: not JSON");
@@ -270,7 +170,7 @@ inline Result<Message> decode(std::string_view body) {
     return Status::error("protocol version " + std::to_string(v->get<int64_t>()) + " not supported (this side speaks " +
                          std::to_string(kProtocolVersion) + ")");
   Message m;
-  detail::Reader r{o, "", Status::ok()};
+  Reader r{o, "", Status::ok()};
   std::string type;
   r.str("type", &type);
   if (!r.st) return Status::error("malformed message: " + r.st.message());
@@ -306,7 +206,7 @@ inline Result<Message> decode(std::string_view body) {
       auto* j = r.get("job", true);
       if (j && !j->is_object()) r.fail("job", "an object");
       if (j && r.st) {
-        detail::Reader jr{*j, "job.", Status::ok()};
+        Reader jr{*j, "job.", Status::ok()};
         jr.str("id", &m.job.id);
         jr.str("kind", &m.job.kind);
         jr.str("suite", &m.job.suite);
@@ -361,25 +261,6 @@ inline Result<Message> decode(std::string_view body) {
   }
   if (!r.st) return Status::error("malformed " + type + " message: " + r.st.message());
   return m;
-}
-
-// Job ids: "<run id>:<route index>".
-inline std::string job_id(int64_t run_id, int route) { return std::to_string(run_id) + ":" + std::to_string(route); }
-
-inline bool parse_job_id(const std::string& id, int64_t* run_id, int* route) {
-  auto colon = id.find(':');
-  if (colon == std::string::npos || colon == 0 || colon + 1 >= id.size() || id.size() > 40) return false;
-  try {
-    size_t a = 0, b = 0;
-    long long r = std::stoll(id.substr(0, colon), &a);
-    long long k = std::stoll(id.substr(colon + 1), &b);
-    if (a != colon || b != id.size() - colon - 1 || r < 0 || k < 0 || k > INT32_MAX) return false;
-    *run_id = r;
-    *route = static_cast<int>(k);
-    return true;
-  } catch (...) {
-    return false;
-  }
 }
 
 }  // namespace cvla::proto
