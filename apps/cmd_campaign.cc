@@ -23,6 +23,7 @@
 #include "scenarios/suite.h"
 #include "sim/route_record.h"
 #include "worker/job_exec.h"
+#include "worker/route_job.h"
 
 namespace cvla::app {
 namespace fs = std::filesystem;
@@ -38,7 +39,7 @@ Catalog catalog() {
 }
 
 nlohmann::json failed_record(const proto::Job& job, int attempts, const std::string& why) {
-  RouteRecord r;
+  RouteRecord r = job_record(job);
   std::map<std::string, std::string> settings;
   if (auto def = make_route(job.suite, job.route, job.seed)) {
     r.scenario_type = def->meta.scenario_type;
@@ -48,10 +49,6 @@ nlohmann::json failed_record(const proto::Job& job, int attempts, const std::str
     settings = def->default_settings;
   }
   for (const auto& [k, v] : without_fault_hooks(job.settings)) settings[k] = v;
-  r.suite = job.suite;
-  r.route_index = job.route;
-  r.seed = job.seed;
-  r.agent = job.agent;
   r.config_hash = config_hash(job.agent, settings);
   r.attempt = attempts;
   r.end = RouteEnd::SimulationCrashed;

@@ -17,8 +17,7 @@ namespace cvla {
 namespace {
 
 bool is_hook_key(const std::string& k) {
-  return k.rfind("sim.crash_worker", 0) == 0 || k == "sim.hang_worker" || k == "sim.duplicate_result" ||
-         k == "sim.sleep_s";
+  return k.rfind("sim.crash_worker", 0) == 0 || k == "sim.hang_worker" || k == "sim.sleep_s";
 }
 
 bool truthy(const std::map<std::string, std::string>& s, const char* key) {
@@ -37,7 +36,6 @@ FaultHooks fault_hooks(const proto::Job& job) {
   if (auto it = s.find("sim.crash_worker_attempts"); h.crash && it != s.end())
     h.crash = job.attempt <= std::atoi(it->second.c_str());
   h.hang = truthy(s, "sim.hang_worker");
-  h.duplicate_result = truthy(s, "sim.duplicate_result");
   if (auto it = s.find("sim.sleep_s"); it != s.end()) h.sleep_s = std::max(0.0, std::atof(it->second.c_str()));
   return h;
 }
@@ -73,12 +71,7 @@ JobOutcome execute_job(const proto::Job& job, const std::string& cache_dir) {
   }
   if (h.sleep_s > 0) std::this_thread::sleep_for(std::chrono::duration<double>(h.sleep_s));
   if (job.kind == "noop") {  // the job's identity in an empty record: no simulation at all
-    RouteRecord r;
-    r.suite = job.suite;
-    r.route_index = job.route;
-    r.seed = job.seed;
-    r.agent = job.agent;
-    r.attempt = job.attempt;
+    RouteRecord r = job_record(job);
     r.end = RouteEnd::Completed;
     r.route_completion = 100;
     o.ok = true;
@@ -86,14 +79,8 @@ JobOutcome execute_job(const proto::Job& job, const std::string& cache_dir) {
     o.wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     return o;
   }
-  RouteJob rj;
-  rj.suite = job.suite;
-  rj.route = job.route;
-  rj.seed = job.seed;
-  rj.agent = job.agent;
+  RouteJob rj(job, cache_dir);
   rj.settings = without_fault_hooks(job.settings);
-  rj.attempt = job.attempt;
-  rj.cache_dir = cache_dir;
   KeyframeLog keyframes;
   auto rec = run_route_job(rj, [&](const World& w, const SensorFrame& f, const AgentOutput* out) {
     keyframes.on_tick(w, f, out);

@@ -3,9 +3,10 @@
 // Contract:
 // - kind "route": run_route_job() with the job's suite, route, seed, agent, settings and attempt;
 //   the outcome is the route record JSON (sim/route_record.h to_json) and its keyframe log.
-// - kind "noop": no simulation; a record with the job's suite, route, seed, agent and attempt and
-//   route completion 100, status Perfect (orchestration benchmarks and tests). Fault hooks apply. Bad input (unknown suite,
-//   route, agent or sim.* setting) is error class "bad_input"; any other kind is "unknown_kind".
+// - kind "noop": no simulation; the job's record (route_job.h job_record) with route completion
+//   100, status Perfect (orchestration benchmarks and tests). Fault hooks apply. Bad input
+//   (unknown suite, route, agent or sim.* setting) is error class "bad_input"; any other kind is
+//   "unknown_kind".
 // - One simulation at a time per process (libsumo); jobs run one after another.
 //
 // FAULT-INJECTION HOOKS (tests only; never set them in a real campaign). Job settings read and
@@ -14,15 +15,16 @@
 //   sim.crash_worker_route=K     ...only for route K
 //   sim.crash_worker_attempts=A  ...only while the job's attempt <= A (later attempts run normally)
 //   sim.hang_worker=1            sleep forever instead of running (exercises the job time limit)
-//   sim.duplicate_result=1       the worker sends the result message twice (exercises dedup)
 //   sim.sleep_s=S                sleep S seconds, then run normally (a job of known length, for
 //                                tests of queued jobs and time limits; never inline in the worker)
+// Faults of the wire itself (a message lost or sent twice) are a faulty Link in the tests
+// (tests/protocol/faulty_link.h), not job settings.
 #pragma once
 #include <map>
 #include <nlohmann/json.hpp>
 #include <string>
 
-#include "coordinator/protocol.h"
+#include "protocol/job.h"
 
 namespace cvla {
 
@@ -38,7 +40,6 @@ struct JobOutcome {
 struct FaultHooks {
   bool crash = false;   // abort before running
   bool hang = false;    // sleep forever
-  bool duplicate_result = false;
   double sleep_s = 0;   // sleep this long first
 };
 

@@ -80,6 +80,16 @@ std::string variant_hash(const std::map<std::string, std::string>& settings) {
 
 }  // namespace
 
+RouteRecord job_record(const proto::Job& job) {
+  RouteRecord r;
+  r.suite = job.suite;
+  r.route_index = job.route;
+  r.seed = job.seed;
+  r.agent = job.agent;
+  r.attempt = job.attempt;
+  return r;
+}
+
 Result<RouteRecord> run_route_job(const RouteJob& job,
                                   const std::function<void(const World&, const SensorFrame&, const AgentOutput*)>& on_tick) {
   auto def = make_route(job.suite, job.route, job.seed);

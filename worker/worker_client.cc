@@ -17,7 +17,7 @@
 #include <random>
 #include <thread>
 
-#include "coordinator/zmq_skin.h"
+#include "protocol/zmq_skin.h"
 
 namespace cvla {
 
@@ -41,80 +41,69 @@ struct Running {
   Clock::time_point started;
 };
 
+std::string worker_name(const WorkerOptions& opt) {
+  return opt.name.empty() ? fmt::format("{}-{}", hostname(), getpid()) : opt.name;
+}
+
+void say(const WorkerOptions& opt, const std::string& s) {
+  std::ostream& log = opt.log ? *opt.log : std::cerr;
+  log << "worker " << worker_name(opt) << ": " << s << "\n" << std::flush;
+}
+
 }  // namespace
 
-int run_worker(const WorkerOptions& opt, const JobRunner& runner, std::string* error) {
-  std::ostream& log = opt.log ? *opt.log : std::cerr;
-  const std::string host = hostname();
-  const std::string name = opt.name.empty() ? fmt::format("{}-{}", host, getpid()) : opt.name;
-  auto say = [&](const std::string& s) { log << "worker " << name << ": " << s << "\n" << std::flush; };
-
+Result<std::unique_ptr<proto::ZmqLink>> connect_worker(const WorkerOptions& opt) {
   // CURVE keys: files first, then the environment (local workers of a CURVE coordinator).
-  std::string secret, server;
+  proto::ZmqLink::Options lo;
   if (!opt.curve_secret_file.empty() || !opt.curve_server_file.empty()) {
-    if (opt.curve_secret_file.empty() || opt.curve_server_file.empty()) {
-      *error = "--curve-secret and --curve-server go together";
-      return 2;
-    }
+    if (opt.curve_secret_file.empty() || opt.curve_server_file.empty())
+      return Status::error("--curve-secret and --curve-server go together");
     auto s = zmqx::read_key_file(opt.curve_secret_file);
-    if (!s) return *error = "--curve-secret " + s.message(), 2;
+    if (!s) return Status::error("--curve-secret " + s.message());
     auto p = zmqx::read_key_file(opt.curve_server_file);
-    if (!p) return *error = "--curve-server " + p.message(), 2;
-    secret = *s;
-    server = *p;
+    if (!p) return Status::error("--curve-server " + p.message());
+    lo.curve_secret = *s;
+    lo.curve_server_public = *p;
   } else if (const char* s = std::getenv("CVLA_CURVE_SECRET")) {
     const char* p = std::getenv("CVLA_CURVE_SERVER");
-    secret = s;
-    server = p ? p : "";
-    if (!zmqx::valid_z85_key(secret) || !zmqx::valid_z85_key(server)) {
-      *error = "CVLA_CURVE_SECRET / CVLA_CURVE_SERVER: not Z85 CURVE keys";
-      return 2;
-    }
+    lo.curve_secret = s;
+    lo.curve_server_public = p ? p : "";
+    if (!zmqx::valid_z85_key(lo.curve_secret) || !zmqx::valid_z85_key(lo.curve_server_public))
+      return Status::error("CVLA_CURVE_SECRET / CVLA_CURVE_SERVER: not Z85 CURVE keys");
   }
-  std::string pub;
-  if (!secret.empty()) {
-    auto p = zmqx::public_from_secret(secret);
-    if (!p) return *error = "--curve-secret: " + p.message(), 2;
-    pub = *p;
-  }
-
-  zmq::context_t ctx(1);
-  std::unique_ptr<zmq::socket_t> sock, mon;
+  if (!lo.curve_secret.empty())
+    if (auto p = zmqx::public_from_secret(lo.curve_secret); !p) return Status::error("--curve-secret: " + p.message());
   std::mt19937_64 rng(std::random_device{}() ^ static_cast<uint64_t>(getpid()));
-  const std::string rid = fmt::format("{}#{}#{:08x}", name.substr(0, 100), getpid(), rng() & 0xffffffffu);
-  try {
-    sock = std::make_unique<zmq::socket_t>(ctx, zmq::socket_type::dealer);
-    sock->set(zmq::sockopt::routing_id, rid);
-    sock->set(zmq::sockopt::linger, 0);
-    sock->set(zmq::sockopt::immediate, 1);  // queue only on a live connection: stale beats are dropped
-    sock->set(zmq::sockopt::reconnect_ivl, 100);
-    sock->set(zmq::sockopt::reconnect_ivl_max, 2000);
-    sock->set(zmq::sockopt::maxmsgsize, static_cast<int64_t>(proto::kMaxBodyBytes + 4096));
-    if (!secret.empty()) {
-      sock->set(zmq::sockopt::curve_serverkey, server);
-      sock->set(zmq::sockopt::curve_publickey, pub);
-      sock->set(zmq::sockopt::curve_secretkey, secret);
-    }
-    std::string mon_ep = fmt::format("inproc://cvla-worker-monitor-{}", getpid());
-    if (zmq_socket_monitor(sock->handle(), mon_ep.c_str(),
-                           ZMQ_EVENT_HANDSHAKE_FAILED_AUTH | ZMQ_EVENT_HANDSHAKE_FAILED_PROTOCOL |
-                               ZMQ_EVENT_HANDSHAKE_FAILED_NO_DETAIL | ZMQ_EVENT_HANDSHAKE_SUCCEEDED) != 0)
-      throw zmq::error_t();
-    mon = std::make_unique<zmq::socket_t>(ctx, zmq::socket_type::pair);
-    mon->set(zmq::sockopt::linger, 0);
-    mon->connect(mon_ep);
-    sock->connect(opt.connect);
-  } catch (const zmq::error_t& e) {
-    *error = fmt::format("--connect {}: {}", opt.connect, e.what());
+  lo.routing_id = fmt::format("{}#{}#{:08x}", worker_name(opt).substr(0, 100), getpid(), rng() & 0xffffffffu);
+  lo.note = [&opt](const std::string& s) { say(opt, s); };
+  auto link = proto::ZmqLink::open(nullptr, lo);
+  if (!link) return Status::error(fmt::format("--connect {}: {}", opt.connect, link.message()));
+  if (Status st = (*link)->connect(opt.connect); !st)
+    return Status::error(fmt::format("--connect {}: {}", opt.connect, st.message()));
+  say(opt, fmt::format("connecting to {}{}", opt.connect, lo.curve_secret.empty() ? "" : " (CURVE)"));
+  return std::move(*link);
+}
+
+int run_worker(const WorkerOptions& opt, const JobRunner& runner, std::string* error) {
+  auto link = connect_worker(opt);
+  if (!link) {
+    *error = link.message();
     return 2;
   }
-  say(fmt::format("connecting to {}{}", opt.connect, secret.empty() ? "" : " (CURVE)"));
+  return serve_worker(**link, opt, runner, error);
+}
+
+int serve_worker(proto::Link& link, const WorkerOptions& opt, const JobRunner& runner, std::string* error) {
+  std::ostream& log = opt.log ? *opt.log : std::cerr;
+  const std::string host = hostname();
+  const std::string name = worker_name(opt);
+  auto say = [&](const std::string& s) { cvla::say(opt, s); };
 
   double beat = 1.0;
   int dead_beats = 5;
   auto last_heard = Clock::now(), last_beat = Clock::now() - std::chrono::hours(1);
   auto last_ready = Clock::now() - std::chrono::hours(1);
-  bool heard = false, silent = false, need_ready = true, handshake_ok = false;
+  bool heard = false, silent = false, need_ready = true;
   std::unique_ptr<Running> run;
   std::deque<proto::Job> waiting;  // prefetched jobs behind `run`, in arrival order
   const int slots = std::clamp(opt.max_jobs > 0 ? std::min(opt.slots, opt.max_jobs) : opt.slots, 1, proto::kMaxSlots);
@@ -134,18 +123,13 @@ int run_worker(const WorkerOptions& opt, const JobRunner& runner, std::string* e
     }
   } wake_closer{wake};
 
-  auto send = [&](const proto::Message& m) { return zmqx::send_frames(*sock, {proto::encode(m)}).code == zmqx::Io::Ok; };
-  auto send_body = [&](const std::string& body) { return zmqx::send_frames(*sock, {body}).code == zmqx::Io::Ok; };
+  auto send = [&](const proto::Message& m) { return proto::send(link, "", m) == proto::Io::Ok; };
+  auto send_body = [&](const std::string& body) { return link.send("", body) == proto::Io::Ok; };
   // Leaves at once, even with a job thread still running (it cannot be joined).
   auto leave = [&](int code) {
     log << std::flush;
-    sock->set(zmq::sockopt::linger, 200);  // what is queued (stop reply, timeout error) may go out
-    if (run) {  // flush for up to 200 ms, then go
-      sock.reset();
-      mon.reset();
-      ctx.close();
-      std::_Exit(code);
-    }
+    link.close(200);  // what is queued (stop reply, timeout error) has 200 ms to go out
+    if (run) std::_Exit(code);
     return code;
   };
 
@@ -168,90 +152,74 @@ int run_worker(const WorkerOptions& opt, const JobRunner& runner, std::string* e
         }
       }
     }
-    auto readable = zmqx::wait_readable({sock.get(), mon.get()}, 20, wake);
-    if (readable.size() > 2 && readable[2]) {
+    if (link.wait(20, wake)) {
       uint64_t n;
       if (read(wake, &n, sizeof n) < 0) {
       }  // drained; the finished job is picked up below
     }
-    if (readable[1]) {
-      auto ev = zmqx::try_recv(*mon);
-      if (ev.code == zmqx::Io::Ok && !ev.frames.empty() && ev.frames[0].size() >= 6) {
-        uint16_t id;
-        std::memcpy(&id, ev.frames[0].data(), 2);
-        if (id == ZMQ_EVENT_HANDSHAKE_SUCCEEDED) {
-          handshake_ok = true;
-        } else if (id == ZMQ_EVENT_HANDSHAKE_FAILED_AUTH) {
-          *error = fmt::format("the coordinator at {} refused this worker's CURVE key (authentication failed)",
-                               opt.connect);
-          say(*error);
-          return leave(3);
-        } else if (id == ZMQ_EVENT_HANDSHAKE_FAILED_PROTOCOL) {
-          *error = fmt::format("handshake with {} failed (CURVE on one side only?)", opt.connect);
-          say(*error);
-          return leave(3);
-        } else if (!handshake_ok) {
-          say("handshake failed (wrong server key?); retrying");
-        }
-      }
+    if (Status st = link.broken(); !st) {
+      *error = st.message();
+      say(*error);
+      return leave(3);
     }
-    if (readable[0]) {
-      for (int n = 0; n < 100; ++n) {
-        auto r = zmqx::try_recv(*sock);
-        if (r.code != zmqx::Io::Ok) break;
-        heard = true;
-        last_heard = Clock::now();
-        if (silent) {
-          say("coordinator is back");
-          silent = false;
+    for (int n = 0; n < 100; ++n) {
+      auto r = link.receive();
+      if (!r) break;
+      heard = true;
+      last_heard = Clock::now();
+      if (silent) {
+        say("coordinator is back");
+        silent = false;
+      }
+      if (!r->error.empty()) {
+        say("malformed message from the coordinator ignored");
+        continue;
+      }
+      auto m = proto::decode(r->body);
+      if (!m) {
+        say("message from the coordinator refused: " + m.message());
+        if (m.message().rfind("protocol version", 0) == 0) {
+          send(proto::make_error("", "protocol", m.message(), true));
+          *error = "coordinator " + m.message();
+          return leave(2);
         }
-        if (r.frames.size() != 1) {
-          say("malformed message from the coordinator ignored");
-          continue;
+        continue;
+      }
+      if (m->heartbeat_s > 0) beat = m->heartbeat_s;
+      if (m->dead_beats > 0) dead_beats = m->dead_beats;
+      switch (m->type) {
+        case proto::Type::Job: {
+          size_t held = waiting.size() + (run ? 1 : 0);
+          if (held >= static_cast<size_t>(slots)) {
+            send(proto::make_error(m->job.id, "busy",
+                                   fmt::format("already holding {} job{} (slots {})", held, held == 1 ? "" : "s", slots),
+                                   false));
+            break;
+          }
+          waiting.push_back(m->job);
+          break;
         }
-        auto m = proto::decode(r.frames[0]);
-        if (!m) {
-          say("message from the coordinator refused: " + m.message());
-          if (m.message().rfind("protocol version", 0) == 0) {
-            send(proto::make_error("", "protocol", m.message(), true));
-            *error = "coordinator " + m.message();
+        case proto::Type::Ack:
+          unacked.erase(m->job_id);
+          break;
+        case proto::Type::Stop:
+          say("stop: " + (m->text.empty() ? std::string("campaign over") : m->text));
+          send(proto::make(proto::Type::Stop));  // tells the coordinator the stop arrived
+          return leave(0);
+        case proto::Type::Error:
+          say(fmt::format("coordinator error ({}): {}", m->error_class, m->text));
+          if (m->fatal) {
+            *error = "coordinator: " + m->text;
             return leave(2);
           }
-          continue;
-        }
-        if (m->heartbeat_s > 0) beat = m->heartbeat_s;
-        if (m->dead_beats > 0) dead_beats = m->dead_beats;
-        switch (m->type) {
-          case proto::Type::Job: {
-            size_t held = waiting.size() + (run ? 1 : 0);
-            if (held >= static_cast<size_t>(slots)) {
-              send(proto::make_error(m->job.id, "busy",
-                                     fmt::format("already holding {} job{} (slots {})", held, held == 1 ? "" : "s", slots),
-                                     false));
-              break;
-            }
-            waiting.push_back(m->job);
-            break;
-          }
-          case proto::Type::Ack:
-            unacked.erase(m->job_id);
-            break;
-          case proto::Type::Stop:
-            say("stop: " + (m->text.empty() ? std::string("campaign over") : m->text));
-            send(proto::make(proto::Type::Stop));  // tells the coordinator the stop arrived
-            return leave(0);
-          case proto::Type::Error:
-            say(fmt::format("coordinator error ({}): {}", m->error_class, m->text));
-            if (m->fatal) {
-              *error = "coordinator: " + m->text;
-              return leave(2);
-            }
-            break;
-          case proto::Type::Heartbeat:
-            break;
-          default:
-            say(std::string("unexpected '") + proto::to_string(m->type) + "' from the coordinator ignored");
-        }
+          // A coordinator that does not know us (restarted, or it lost us) takes nothing from
+          // us before our `ready`: announce again, with what we hold and what it lacks.
+          if (m->error_class == "protocol") need_ready = true;
+          break;
+        case proto::Type::Heartbeat:
+          break;
+        default:
+          say(std::string("unexpected '") + proto::to_string(m->type) + "' from the coordinator ignored");
       }
     }
     // Finish the running job, start the next queued one; no-op jobs run inline, several per pass.
@@ -272,10 +240,6 @@ int run_worker(const WorkerOptions& opt, const JobRunner& runner, std::string* e
           std::string body = proto::encode(res);
           unacked[job.id] = Unacked{body, Clock::now()};
           send_body(body);
-          if (fault_hooks(job).duplicate_result) {
-            say("fault hook sim.duplicate_result: sending the result twice");
-            send_body(body);
-          }
           say(fmt::format("job {} -> {} DS {:.2f} in {:.2f} s", job.id, status, ds, o.wall_s));
         } else {
           send(proto::make_error(job.id, o.error_class, o.text, false));
@@ -339,7 +303,7 @@ int run_worker(const WorkerOptions& opt, const JobRunner& runner, std::string* e
     }
     if (opt.idle_exit_s > 0 && !run && quiet > opt.idle_exit_s) {
       say(fmt::format("no coordinator for {} s (--idle-exit); exiting", opt.idle_exit_s));
-      return 0;
+      return leave(0);
     }
   }
 }

@@ -1,11 +1,12 @@
-// The worker process's side of the campaign protocol (coordinator/protocol.h): one DEALER socket
-// connected to the coordinator's ROUTER; jobs run one at a time on a job thread (one simulation
-// per process) while the main thread keeps heartbeating.
+// The worker process's side of the campaign protocol (protocol/protocol.h) over a Link (a DEALER
+// connected to the coordinator's ROUTER, protocol/zmq_link.h); jobs run one at a time on a job
+// thread (one simulation per process) while the main thread keeps heartbeating.
 //
 // Contract:
 // - Sends `ready` on start and again whenever the coordinator has been silent for dead_beats
 //   heartbeats (so a restarted coordinator learns it, including the job it is still running);
-//   heartbeats every heartbeat_s (the coordinator's values, once it has sent them).
+//   heartbeats every heartbeat_s (the coordinator's values, once it has sent them). A non-fatal
+//   error of class protocol (the coordinator does not know it) makes it send `ready` again.
 // - A result is kept and re-sent (every dead_beats beats) until the coordinator acks it, so a
 //   result survives a coordinator restart; the coordinator stores duplicates once.
 // - A job running longer than its timeout_s: the worker reports error class "timeout" and exits
@@ -25,9 +26,11 @@
 #pragma once
 #include <functional>
 #include <iosfwd>
+#include <memory>
 #include <string>
 
 #include "core/status.h"
+#include "protocol/zmq_link.h"
 #include "worker/job_exec.h"
 
 namespace cvla {
@@ -46,7 +49,14 @@ struct WorkerOptions {
 
 using JobRunner = std::function<JobOutcome(const proto::Job&)>;
 
-// Returns the process exit code (see the contract); setup errors are 2 with `*error` set.
+// The worker's end of the wire, connecting to opt.connect with the CURVE keys of the contract.
+// Errors are one line (setup errors: exit code 2).
+Result<std::unique_ptr<proto::ZmqLink>> connect_worker(const WorkerOptions& opt);
+// Serves the coordinator at the other end of `link` until the contract says to leave; returns
+// the process exit code, with `*error` set for a non-zero one. `link` is closed on the way out.
+// It never leaves a job thread behind: leaving while one runs ends the process (std::_Exit).
+int serve_worker(proto::Link& link, const WorkerOptions& opt, const JobRunner& runner, std::string* error);
+// connect_worker, then serve_worker; setup errors are 2 with `*error` set.
 int run_worker(const WorkerOptions& opt, const JobRunner& runner, std::string* error);
 
 }  // namespace cvla
