@@ -1,5 +1,5 @@
 // The campaign coordinator: plans a campaign into the store, then shards its jobs over worker
-// processes through one ZeroMQ ROUTER socket (protocol: coordinator/protocol.h).
+// processes through one ZeroMQ ROUTER socket (protocol: protocol/protocol.h, over a Link: protocol/link.h).
 //
 // Contract:
 // - Planning: the whole plan (create_campaign + one add_run per variant x seed, each planning its
@@ -12,7 +12,7 @@
 //   (one read of the socket, at most 512) are written in ONE transaction (Store::put_result_batch)
 //   and then acknowledged; a result for a job that already has one is acknowledged and not stored
 //   again; a result that fails the record check counts as a failed attempt.
-// - Prefetch: a worker that announces `slots` may hold several jobs (protocol.h); it is sent up to
+// - Prefetch: a worker that announces `slots` may hold several jobs (protocol/protocol.h); it is sent up to
 //   min(slots, opt.prefetch) of them, or with opt.prefetch = 0 (auto) as many as it finishes in
 //   about 50 ms by its recent job length (one until its first result; long jobs go one at a
 //   time, so the campaign's end is not held up by a job queued behind a long one).
@@ -35,6 +35,10 @@
 //   (they run again on --resume), exit code 130.
 // - Malformed messages and messages of another protocol version never stop the coordinator; the
 //   sender gets an error message (fatal for a version mismatch) and is not given jobs.
+// - A peer is a worker only after its `ready`: any other message from a peer it does not know is
+//   answered with a protocol error, never with a job.
+// The parts: plan.h (planning into the store), broker.h (dispatch and liveness), local_workers.h,
+// progress.h; the wire is protocol/.
 #pragma once
 #include <functional>
 #include <iosfwd>
@@ -42,7 +46,7 @@
 #include <string>
 #include <vector>
 
-#include "coordinator/protocol.h"
+#include "protocol/protocol.h"
 #include "coordinator/spec.h"
 #include "core/status.h"
 

@@ -11,7 +11,7 @@
 #include <memory>
 #include <filesystem>
 
-#include "coordinator/zmq_skin.h"
+#include "protocol/zmq_skin.h"
 
 namespace cvla {
 namespace fs = std::filesystem;

@@ -7,12 +7,15 @@
 #include <optional>
 #include <random>
 #include <set>
+#include <sstream>
 
-#include "coordinator/protocol.h"
-#include "coordinator/zmq_skin.h"
+#include "protocol/protocol.h"
+#include "protocol/zmq_skin.h"
 #include "results/store.h"
 #include "worker/job_exec.h"
+#include "worker/worker_client.h"
 #include "tests/coordinator/proc_util.h"
+#include "tests/protocol/faulty_link.h"
 
 namespace cvla {
 namespace {
@@ -331,12 +334,26 @@ TEST(Campaign, NoopJobsGoThroughTheSameMachinery) {
   EXPECT_NE(bad.output().find("--sync"), std::string::npos) << bad.output();
 }
 
+// The worker runs in this process over a faulty Link that sends every result twice.
 TEST(Campaign, DuplicateResultFromAWorkerIsStoredOnce) {
   std::string dir = temp_dir("dup");
   std::string spec = dir + "/dup.toml", db = dir + "/dup.db";
-  write_text(spec, "name = \"dup\"\nsuite = \"smoke\"\nroutes = [0, 2]\nseeds = [0]\nagent = \"cruise\"\n"
-                   "[settings]\n\"sim.duplicate_result\" = 1\n");
-  Proc c(run_args(spec, db, {"--workers", "1"}), dir + "/out.txt");
+  write_text(spec, "name = \"dup\"\nsuite = \"smoke\"\nroutes = [0, 2]\nseeds = [0]\nagent = \"cruise\"\n");
+  Proc c(run_args(spec, db, {"--workers", "0", "--bind", "tcp://127.0.0.1:*"}), dir + "/out.txt");
+  ASSERT_TRUE(c.wait_for("listening on tcp://127.0.0.1:", 60)) << c.output();
+  WorkerOptions wo;
+  wo.connect = bound_endpoint(c.output());
+  wo.name = "doubling";
+  wo.slots = 1;  // the stop finds it idle, so it returns instead of ending the process
+  std::ostringstream log;
+  wo.log = &log;
+  auto link = connect_worker(wo);
+  ASSERT_TRUE(link) << link.message();
+  testing::FaultyLink faulty(**link);
+  faulty.duplicate(proto::Type::Result);
+  std::string error;
+  EXPECT_EQ(serve_worker(faulty, wo, [](const proto::Job& j) { return execute_job(j); }, &error), 0) << error << log.str();
+  EXPECT_EQ(faulty.duplicated(), 2) << log.str();
   ASSERT_EQ(c.wait(300), 0) << c.output();
   EXPECT_NE(c.output().find("duplicate result for job"), std::string::npos) << c.output();
   expect_exactly_once(read_campaign(db, "dup"), 2);
@@ -620,6 +637,62 @@ TEST(Campaign, ProtocolLevelWorkerGetsAsManyJobsAsItsSlots) {
   EXPECT_EQ(acked.size(), 8u);
   EXPECT_NE(c.output().find("worker prefetching joined (host test, pid 1, 3 slots)"), std::string::npos) << c.output();
   expect_exactly_once(read_campaign(db, "c"), 8);
+}
+
+// A peer is a worker only after its `ready`: every other message type from a peer that never
+// sent one is answered with a protocol error, and it is never sent a job: not before any worker
+// came, not after one left with jobs still queued, not while another runs the campaign to its end.
+TEST(Campaign, PeerThatNeverSaidReadyGetsErrorsAndNeverAJob) {
+  std::string dir = temp_dir("fresh");
+  std::string spec = dir + "/f.toml", db = dir + "/f.db";
+  write_text(spec, "name = \"f\"\nsuite = \"smoke\"\nroutes = [0, 1, 2, 3, 4, 5, 6, 7]\nseeds = [0]\n"
+                   "agent = \"cruise\"\nkind = \"noop\"\n");
+  Proc c(run_args(spec, db, {"--workers", "0", "--bind", "tcp://127.0.0.1:*"}), dir + "/coord.txt");
+  ASSERT_TRUE(c.wait_for("listening on tcp://127.0.0.1:", 60)) << c.output();
+  std::string ep = bound_endpoint(c.output());
+  zmq::context_t ctx(1);
+  zmq::socket_t stray(ctx, zmq::socket_type::dealer);
+  stray.set(zmq::sockopt::routing_id, "stray");
+  stray.set(zmq::sockopt::linger, 0);
+  stray.connect(ep);
+  int jobs = 0, errors = 0;
+  // Every answer the stray peer gets: it must be a non-fatal protocol error, never a job.
+  auto drain = [&](double timeout_s) {
+    for (auto m = recv_msg(stray, timeout_s); m; m = recv_msg(stray, 0.05)) {
+      if (m->type == proto::Type::Job) ++jobs;
+      if (m->type != proto::Type::Error) continue;
+      ++errors;
+      EXPECT_EQ(m->error_class, "protocol");
+      EXPECT_FALSE(m->fatal);
+    }
+  };
+  auto say_all = [&] {
+    for (proto::Type t : proto::kAllTypes) {
+      if (t == proto::Type::Ready) continue;
+      proto::Message m = proto::make(t);
+      m.job_id = "1:0";
+      if (t == proto::Type::Result) m.record = nlohmann::json::object();
+      if (t == proto::Type::Error) m.error_class = "crash";
+      send_msg(stray, m);
+      int before = errors;
+      drain(30);
+      EXPECT_GT(errors, before) << proto::to_string(t) << " was not answered\n" << c.output();
+    }
+  };
+  say_all();
+  Proc half({kBin, "worker", "--connect", ep, "--name", "half", "--max-jobs", "4"}, dir + "/half.txt");
+  EXPECT_EQ(half.wait(120), 0) << half.output();
+  ASSERT_TRUE(c.wait_for("worker half left", 60)) << c.output();
+  say_all();  // four jobs still queued, no worker
+  Proc w({kBin, "worker", "--connect", ep, "--name", "real"}, dir + "/worker.txt");
+  ASSERT_EQ(c.wait(300), 0) << c.output();
+  drain(0.5);
+  EXPECT_EQ(jobs, 0);
+  EXPECT_NE(c.output().find("refused a message from stray: 'heartbeat' from a peer that has not sent 'ready'"),
+            std::string::npos)
+      << c.output();
+  EXPECT_EQ(w.wait(30), 0) << w.output();
+  expect_exactly_once(read_campaign(db, "f"), 8);
 }
 
 }  // namespace
