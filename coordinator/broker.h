@@ -64,7 +64,6 @@ constexpr int kMaxAutoDepth = 32;
 // Results that arrive together are stored in one transaction, at most this many.
 constexpr size_t kMaxResultBatch = 512;
 
-std::string hostname();
 // A printable routing id (ours are text; ZeroMQ's automatic ones are binary).
 std::string printable(const std::string& rid);
 

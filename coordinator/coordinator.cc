@@ -21,12 +21,6 @@ void on_signal(int) { g_interrupted = 1; }
 
 }  // namespace
 
-std::string hostname() {
-  char buf[256] = {0};
-  if (gethostname(buf, sizeof buf - 1) != 0) return "unknown";
-  return buf;
-}
-
 std::string printable(const std::string& rid) {
   bool text = !rid.empty();
   for (unsigned char c : rid) text = text && c >= 0x20 && c < 0x7f;
@@ -249,7 +243,7 @@ void Broker::on_ready(const std::string& rid, const proto::Message& m) {
   w.pid = m.pid;
   w.usable = true;
   w.slots = m.slots > 0 ? m.slots : 1;  // a worker from before prefetch: one at a time
-  if (m.host == hostname() && w.name.rfind("local-", 0) == 0 && locals_.mark_ready(static_cast<pid_t>(m.pid))) {
+  if (m.host == proto::host_name() && w.name.rfind("local-", 0) == 0 && locals_.mark_ready(static_cast<pid_t>(m.pid))) {
     w.local = true;
     early_deaths_ = 0;
   }

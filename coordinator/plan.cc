@@ -12,6 +12,7 @@
 
 #include "coordinator/coordinator.h"
 #include "core/version.h"
+#include "protocol/protocol.h"
 #include "results/scoring.h"
 #include "results/store.h"
 
@@ -25,12 +26,6 @@ std::string iso_utc_now() {
   gmtime_r(&t, &tm);
   char buf[32];
   std::strftime(buf, sizeof buf, "%Y-%m-%dT%H:%M:%SZ", &tm);
-  return buf;
-}
-
-std::string hostname() {
-  char buf[256] = {0};
-  if (gethostname(buf, sizeof buf - 1) != 0) return "unknown";
   return buf;
 }
 
@@ -132,7 +127,7 @@ Result<Plan> plan_campaign(Store& store, const CampaignSpec& spec, const std::st
     c.name = spec.name;
     c.spec_text = spec.text;
     c.code_version = git_version();
-    c.host = hostname();
+    c.host = proto::host_name();
     c.tags = spec.tags;
     c.started = iso_utc_now();
     auto id = store.create_campaign(c);

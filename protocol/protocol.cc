@@ -1,5 +1,7 @@
 #include "protocol/protocol.h"
 
+#include <unistd.h>
+
 namespace cvla::proto {
 
 const char* to_string(Type t) {
@@ -19,6 +21,12 @@ std::optional<Type> type_from_string(std::string_view s) {
   for (Type t : kAllTypes)
     if (s == to_string(t)) return t;
   return std::nullopt;
+}
+
+std::string host_name() {
+  char buf[256] = {0};
+  if (gethostname(buf, sizeof buf - 1) != 0) return "unknown";
+  return buf;
 }
 
 Message make(Type t) {

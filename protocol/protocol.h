@@ -85,6 +85,9 @@ struct Message {
   bool fatal = false;
 };
 
+// The host name a peer announces in `ready` (gethostname; "unknown" without one).
+std::string host_name();
+
 Message make(Type t);
 Message make_error(const std::string& job_id, const std::string& cls, const std::string& text, bool fatal);
 

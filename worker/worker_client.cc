@@ -27,12 +27,6 @@ using Clock = std::chrono::steady_clock;
 
 double since(Clock::time_point t) { return std::chrono::duration<double>(Clock::now() - t).count(); }
 
-std::string hostname() {
-  char buf[256] = {0};
-  if (gethostname(buf, sizeof buf - 1) != 0) return "unknown";
-  return buf;
-}
-
 struct Running {
   proto::Job job;
   std::thread thread;
@@ -42,7 +36,7 @@ struct Running {
 };
 
 std::string worker_name(const WorkerOptions& opt) {
-  return opt.name.empty() ? fmt::format("{}-{}", hostname(), getpid()) : opt.name;
+  return opt.name.empty() ? fmt::format("{}-{}", proto::host_name(), getpid()) : opt.name;
 }
 
 void say(const WorkerOptions& opt, const std::string& s) {
@@ -95,7 +89,7 @@ int run_worker(const WorkerOptions& opt, const JobRunner& runner, std::string* e
 
 int serve_worker(proto::Link& link, const WorkerOptions& opt, const JobRunner& runner, std::string* error) {
   std::ostream& log = opt.log ? *opt.log : std::cerr;
-  const std::string host = hostname();
+  const std::string host = proto::host_name();
   const std::string name = worker_name(opt);
   auto say = [&](const std::string& s) { cvla::say(opt, s); };
 
