@@ -24,7 +24,6 @@ const SettingsDecl<WorldSettings>& WorldSettings::decl() {
         .integer("crash_worker_route", std::nullopt, 0, 1 << 20, "tests only: ...only for this route")
         .integer("crash_worker_attempts", std::nullopt, 0, 1000, "tests only: ...only while attempt <= A")
         .flag("hang_worker", std::nullopt, "tests only: sleep forever instead of running")
-        .flag("duplicate_result", std::nullopt, "tests only: send the result twice")
         .number("sleep_s", std::nullopt, 0.0, 3600.0, "tests only: sleep this long, then run");
     d.include(extra);
     return d;
