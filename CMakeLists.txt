@@ -67,6 +67,15 @@ cvla_module(cvla_scenarios scenarios cvla_sim cvla_core tomlplusplus::tomlpluspl
 # engine/dataset (HDF5 files) and engine/train (torch training loops) likewise.
 cvla_module(cvla_engine engine cvla_core EXCLUDE engine/model engine/dataset engine/train)
 cvla_module(cvla_model engine/model cvla_engine cvla_core "${TORCH_LIBRARIES}")
+# The lean inference path's two compute TUs (engine/model/lean/{ops,lean}.cc) are built for this
+# machine's vector units: Eigen's GEMM is 2-3x faster with AVX2/AVX-512 than with the SSE2
+# baseline. The binary then needs a CPU like the build machine's: -DCVLA_LEAN_ARCH=x86-64-v3 (AVX2)
+# for a wider one, "" for the baseline.
+set(CVLA_LEAN_ARCH "native" CACHE STRING "-march= of the lean path's compute TUs (empty: the compiler's default)")
+if(CVLA_LEAN_ARCH)
+  set_source_files_properties(${CMAKE_SOURCE_DIR}/engine/model/lean/ops.cc ${CMAKE_SOURCE_DIR}/engine/model/lean/lean.cc
+    PROPERTIES COMPILE_OPTIONS "-march=${CVLA_LEAN_ARCH}")
+endif()
 cvla_module(cvla_dataset engine/dataset cvla_engine cvla_core hdf5::hdf5)
 cvla_module(cvla_train engine/train cvla_model cvla_engine cvla_core "${TORCH_LIBRARIES}")
 cvla_module(cvla_results results cvla_core SQLite::SQLite3)

@@ -231,6 +231,8 @@ FlopsEstimate estimate_flops(const ModelConfig& c, int text_tokens) {
   return f;
 }
 
+const char* to_string(Backend b) { return b == Backend::Lean ? "lean" : "torch"; }
+
 const char* to_string(CriticMode m) {
   switch (m) {
     case CriticMode::None: return "stage1";
@@ -305,6 +307,10 @@ Result<EngineSettings> EngineSettings::from_map(const std::map<std::string, std:
         else if (v == "route") s.polish = PolishMode::Route;
         else if (v == "speed") s.polish = PolishMode::Speed;
         else return bad(k, v, "on, off, route or speed");
+      } else if (k == "backend") {
+        if (v == "lean") s.backend = Backend::Lean;
+        else if (v == "torch") s.backend = Backend::Torch;
+        else return bad(k, v, "lean or torch");
       } else if (k == "max_text") {
         s.max_text_tokens = std::stoi(v, &used);
         if (used != v.size() || s.max_text_tokens < 1) return bad(k, v, "a positive integer");

@@ -122,6 +122,11 @@ enum class CriticMode { None, Language, Implicit };
 enum class SpeedMerge { Refined, Slower, Input };
 enum class RouteMerge { Refined, Flagged, Input };
 enum class PolishMode { On, Off, Route, Speed };
+// Which implementation runs a frame: Torch (libtorch, the reference, and the trainer's) or Lean
+// (plain C++ and Eigen, engine/model/lean/lean.h: the same maths to float rounding, several times
+// faster per frame).
+enum class Backend { Lean, Torch };
+const char* to_string(Backend b);
 
 // EngineSettings::expect_beams' upper bound: above the 192 decision prefixes the critique
 // template has (2^6 risks x 3 longitudinal actions), so the whole distribution can be taken.
@@ -173,11 +178,13 @@ struct EngineSettings {
   // ModelConfig::polish_targets = 0, has nothing to apply): on (both parts), off, or only its route
   // or only its speed part (the ablations).
   PolishMode polish = PolishMode::On;
+  // Which implementation runs the frame (backend=lean|torch). Lean does not run expect_beams.
+  Backend backend = Backend::Torch;
 
   // From agent/campaign settings: mode=stage1|critic|implicit, steps=K (0: Stage-1 only), noise=SIGMA,
   // noise_seed=N, decode=constrained|free, kv_cache=true|false, max_text=N, gate=off|risk,
   // risk_margin=M, action_margin=M, speed_merge=refined|slower|input, route_merge=refined|flagged|input, expect_beams=K,
-  // polish=on|off|route|speed.
+  // polish=on|off|route|speed, backend=lean|torch.
   // Unknown keys are left alone (the agent has its own); bad values -> one-line error.
   static Result<EngineSettings> from_map(const std::map<std::string, std::string>& kv);
   // The combinations a model cannot run, as a one-line error: expect_beams with a refinement that

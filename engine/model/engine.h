@@ -55,8 +55,17 @@ class Engine {
                              CheckpointMeta* meta_out = nullptr);
   Status save(const std::string& path, const CheckpointMeta& meta) const;
 
-  // One frame: Stage-1, then (settings.mode) the critic k times. Deterministic; one thread.
+  // One frame: Stage-1, then (settings.mode) the critic k times, on settings.backend.
+  // Deterministic per backend; one thread.
   Result<EngineOutput> infer(const SensorFrame& frame, const EngineSettings& settings);
+  // The same with the critic starting from `a0` instead of Stage-1's A0 (output.rough is still
+  // Stage-1's): a dataset sample's rough plan, for `eval agree`.
+  Result<EngineOutput> infer_from(const SensorFrame& frame, const Plan& a0, const EngineSettings& settings);
+  // Readies `backend` for infer: for Lean, builds the lean model from this engine's weights (read
+  // from the checkpoint file itself when the engine was loaded from one and its weights and config
+  // are unchanged since). infer calls it when needed; call it at agent setup to refuse, with one
+  // line naming the tensor, a model the lean path cannot run before a route starts.
+  Status prepare(Backend backend);
 
   const ModelConfig& config() const;
   ParameterCounts parameter_counts() const;

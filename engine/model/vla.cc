@@ -19,6 +19,8 @@
 #include "core/hash.h"
 #include "core/version.h"
 #include "engine/controller.h"
+#include "engine/model/lean/checkpoint.h"
+#include "engine/model/lean/decode.h"
 
 namespace cvla::model {
 
@@ -323,12 +325,6 @@ Tensor CriticVLAImpl::critic_context(const FrameBatch& in, const Tensor& stage1_
   return torch::cat({ctx.narrow(1, 0, n - 1), ctx.narrow(1, n - 1, 1) + m.view({-1, 1, d})}, 1);
 }
 
-std::array<float, 4> motion_features(double speed, const std::array<double, 2>& past, const std::array<bool, 2>& known) {
-  const bool k0 = known[0], k1 = known[0] && known[1];
-  return {k0 ? static_cast<float>(speed - past[0]) : 0.f, k1 ? static_cast<float>(past[0] - past[1]) : 0.f,
-          k0 ? 1.f : 0.f, k1 ? 1.f : 0.f};
-}
-
 Tensor CriticVLAImpl::encode_context(const FrameBatch& in) {
   Tensor vis = visual_tokens(*s1, nullptr, 0.0, in.image);
   const int64_t B = vis.size(0);
@@ -545,29 +541,6 @@ Result<FrameBatch> make_frame_batch(const std::vector<const SensorFrame*>& frame
   return out;
 }
 
-void put_targets(const std::vector<Vec2>& pts, int n, float* out) {
-  for (int i = 0; i < n; ++i) {
-    if (pts.empty()) {
-      out[2 * i] = out[2 * i + 1] = 0.f;
-      continue;
-    }
-    const Vec2& p = pts[std::min<size_t>(static_cast<size_t>(i), pts.size() - 1)];
-    out[2 * i] = static_cast<float>(p.x());
-    out[2 * i + 1] = static_cast<float>(p.y());
-  }
-}
-
-std::vector<float> polish_features(const SensorFrame& f, const ModelConfig& c) {
-  const int k = c.polish_targets;
-  std::vector<float> out(static_cast<size_t>(polish_frame_inputs(c)));
-  put_targets(f.target_points, k, out.data());
-  for (int i = 0; i < 2 * k; ++i) out[static_cast<size_t>(i)] *= static_cast<float>(c.target_scale);
-  out[static_cast<size_t>(2 * k)] = static_cast<float>(f.speed * c.speed_scale);
-  auto m = motion_features(f.speed, f.past_speed, f.past_speed_known);
-  std::copy(m.begin(), m.end(), out.begin() + 2 * k + 1);
-  return out;
-}
-
 PlanBatch make_plan_batch(const std::vector<Plan>& plans) {
   const int64_t B = static_cast<int64_t>(plans.size());
   std::vector<float> r(static_cast<size_t>(B * kRoutePoints * 2)), s(static_cast<size_t>(B * kSpeedPoints * 2));
@@ -646,6 +619,7 @@ Status Engine::Impl::set_refine_reads(const std::string& r) {
   if (Status st = c.finalize(); !st) return st;
   cfg = c;
   model->set_refine_reads(r);
+  lean.reset(), source_path.clear();
   return Status::ok();
 }
 
@@ -672,6 +646,7 @@ Status Engine::Impl::grow(const ModelConfig& grown_config, const char* what) {
     cfg = c;
     merged_.clear();
     merged_key_ = -1;
+    lean.reset(), source_path.clear();
   } catch (const std::exception& e) {
     return Status::error(std::string(what) + ": " + first_line(e.what()));
   }
@@ -775,7 +750,7 @@ PlanBatch Engine::Impl::critic_step(const Tensor& ctx, const PlanBatch& a0, cons
   std::vector<Tensor> seq;      // every embedding so far (uncached mode)
   std::vector<int> ids;         // BOS ..
   std::vector<int64_t> pending; // ids not yet through the backbone
-  bool first = true, ok = true;
+  bool first = true;
   auto push = [&](int t) {
     ids.push_back(t);
     pending.push_back(t);
@@ -809,27 +784,10 @@ PlanBatch Engine::Impl::critic_step(const Tensor& ctx, const PlanBatch& a0, cons
     const int64_t total = all.size(1);
     return m.backbone(w, all, nullptr, hide_text(causal_mask(total))).narrow(1, total - n, n);
   };
-  static const int true_id = Tokenizer::get().id("True");
-  static const int reduce_id = Tokenizer::get().id(" reduce speed from ");
-  static const int increase_id = Tokenizer::get().id(" increase speed from ");
   auto decide = [&](const std::vector<int>* allowed) {
     Tensor h = run(false);
     Tensor logits = m.lm_logits(h.narrow(1, h.size(1) - 1, 1)).reshape({vocab}).contiguous();
-    const float* lp = logits.data_ptr<float>();
-    int best = -1;
-    float best_logit = 0.0f;
-    auto consider = [&](int t) {
-      float l = lp[t];
-      if (t == true_id && s.risk_margin > 0) l -= static_cast<float>(s.risk_margin);
-      if ((t == reduce_id || t == increase_id) && s.action_margin > 0) l -= static_cast<float>(s.action_margin);
-      if (best < 0 || l > best_logit) best = t, best_logit = l;
-    };
-    if (allowed) {
-      for (int t : *allowed) consider(t);
-    } else {
-      consider(Tokenizer::kEos);
-      for (int t = Tokenizer::kNumSpecial; t < vocab; ++t) consider(t);
-    }
+    const int best = choose_token(logits.data_ptr<float>(), vocab, allowed, s);
     if (trace) {
       trace->decision_pos.push_back(static_cast<int>(ids.size()));
       trace->logits.push_back(logits.clone());
@@ -837,38 +795,7 @@ PlanBatch Engine::Impl::critic_step(const Tensor& ctx, const PlanBatch& a0, cons
     push(best);
     return best;
   };
-  auto text_full = [&] { return static_cast<int>(ids.size()) - 1 >= max_text; };
-
-  CritiqueGrammar g;
-  push(Tokenizer::kBos);
-  if (s.constrained) (void)g.advance(Tokenizer::kBos);
-  while (true) {
-    if (s.constrained) {
-      auto n = g.next();
-      while (n.forced >= 0 && n.forced != Tokenizer::kEos && !text_full()) {
-        push(n.forced);
-        (void)g.advance(n.forced);
-        n = g.next();
-      }
-      if (n.forced == Tokenizer::kEos) {
-        push(Tokenizer::kEos);
-        break;
-      }
-      if (text_full()) {
-        ok = false;
-        push(Tokenizer::kEos);
-        break;
-      }
-      (void)g.advance(decide(&n.allowed));
-    } else {
-      if (text_full()) {
-        ok = false;
-        push(Tokenizer::kEos);
-        break;
-      }
-      if (decide(nullptr) == Tokenizer::kEos) break;
-    }
-  }
+  const bool ok = decode_critique(s.constrained, max_text, ids, push, decide);
   std::vector<int> text_ids(ids.begin() + 1, ids.end() - 1);
   text = Tokenizer::get().decode(text_ids);
   if (well_formed) *well_formed = ok && well_formed_ids(ids);
@@ -1085,11 +1012,46 @@ ParameterCounts Engine::parameter_counts() const {
   return c;
 }
 
-Result<EngineOutput> Engine::infer(const SensorFrame& frame, const EngineSettings& settings) {
+int64_t Engine::Impl::all_weights_key() {
+  uint64_t key = 1469598103934665603ull;
+  auto mix = [&](uint64_t v) { key = (key ^ v) * 1099511628211ull; };
+  for (const auto& p : model->parameters(true)) mix(reinterpret_cast<uintptr_t>(p.data_ptr())), mix(p._version());
+  for (const auto& b : model->buffers(true)) mix(reinterpret_cast<uintptr_t>(b.data_ptr())), mix(b._version());
+  return static_cast<int64_t>(key >> 1);
+}
+
+Result<std::unique_ptr<lean::Model>> Engine::Impl::lean_from_memory() {
+  lean::TensorMap t;
+  c10::InferenceMode guard;
+  auto put = [&](const std::string& name, const Tensor& v) {
+    Tensor c = v.detach().to(torch::kFloat).contiguous();
+    lean::HostTensor& h = t[name];
+    h.shape = c.sizes().vec();
+    h.data.assign(c.data_ptr<float>(), c.data_ptr<float>() + c.numel());
+  };
+  for (const auto& p : model->named_parameters(true)) put(p.key(), p.value());
+  for (const auto& b : model->named_buffers(true)) put(b.key(), b.value());
+  return lean::Model::build(cfg, t);
+}
+
+Status Engine::prepare(Backend backend) {
+  if (backend == Backend::Torch) return Status::ok();
+  auto& im = *impl_;
+  const int64_t key = im.all_weights_key();
+  if (im.lean && im.lean_key == key) return Status::ok();
+  im.lean.reset();
+  auto built = !im.source_path.empty() && key == im.source_key ? lean::Model::load(im.source_path) : im.lean_from_memory();
+  if (!built) return Status::error(built.message());
+  im.lean = std::move(*built);
+  im.lean_key = key;
+  return Status::ok();
+}
+
+namespace {
+// The libtorch reference's frame (Engine::infer, infer_from).
+Result<EngineOutput> torch_infer(Engine::Impl* impl_, const SensorFrame& frame, const EngineSettings& settings,
+                                 const Plan* start) {
   using clk = std::chrono::steady_clock;
-  use_one_thread();
-  if (settings.refine_steps < 1) return Status::error("engine: refine_steps must be >= 1");
-  if (Status st = settings.check_for(impl_->cfg); !st) return Status::error("engine: " + st.message());
   try {
     c10::InferenceMode guard;
     auto t0 = clk::now();
@@ -1103,20 +1065,9 @@ Result<EngineOutput> Engine::infer(const SensorFrame& frame, const EngineSetting
     auto t1 = clk::now();
     out.stage1_ms = std::chrono::duration<double, std::milli>(t1 - t0).count();
     if (settings.mode == CriticMode::None) return out;
-    PlanBatch cur = a0;
+    PlanBatch cur = start ? make_plan_batch({*start}) : a0;
     ctx = m.critic_context(*in, ctx);
-    if (settings.noise_sigma > 0) {
-      std::mt19937_64 rng(derive_seed(settings.noise_seed ^ splitmix64(static_cast<uint64_t>(frame.step)), "a0-noise"));
-      auto gauss = [&] {  // Box-Muller on the standard-defined mt19937_64 stream
-        double u1 = (static_cast<double>(rng() >> 11) + 0.5) * 0x1.0p-53;
-        double u2 = static_cast<double>(rng() >> 11) * 0x1.0p-53;
-        return std::sqrt(-2.0 * std::log(u1)) * std::cos(2.0 * M_PI * u2);
-      };
-      Plan p = out.rough;
-      for (auto& v : p.route) v += settings.noise_sigma * Vec2(gauss(), gauss());
-      for (auto& v : p.speed) v += settings.noise_sigma * Vec2(gauss(), gauss());
-      cur = make_plan_batch({p});
-    }
+    if (settings.noise_sigma > 0) cur = make_plan_batch({noisy_plan(start ? *start : out.rough, settings, frame.step)});
     for (int k = 0; k < settings.refine_steps; ++k) {
       std::string text;
       bool wf = true;
@@ -1130,6 +1081,24 @@ Result<EngineOutput> Engine::infer(const SensorFrame& frame, const EngineSetting
   } catch (const std::exception& e) {
     return Status::error("engine: " + first_line(e.what()));
   }
+}
+
+Result<EngineOutput> infer_on(Engine& e, const SensorFrame& frame, const EngineSettings& settings, const Plan* start) {
+  use_one_thread();
+  if (settings.refine_steps < 1) return Status::error("engine: refine_steps must be >= 1");
+  if (Status st = settings.check_for(e.config()); !st) return Status::error("engine: " + st.message());
+  if (settings.backend == Backend::Torch) return torch_infer(&e.impl(), frame, settings, start);
+  if (Status st = e.prepare(Backend::Lean); !st) return Status::error("engine: " + st.message());
+  return e.impl().lean->infer(frame, settings, start);
+}
+}  // namespace
+
+Result<EngineOutput> Engine::infer(const SensorFrame& frame, const EngineSettings& settings) {
+  return infer_on(*this, frame, settings, nullptr);
+}
+
+Result<EngineOutput> Engine::infer_from(const SensorFrame& frame, const Plan& a0, const EngineSettings& settings) {
+  return infer_on(*this, frame, settings, &a0);
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -1176,20 +1145,10 @@ Status Engine::save(const std::string& path, const CheckpointMeta& meta) const {
 
 Result<Engine> Engine::load(const std::string& path, const ModelConfig* expected, CheckpointMeta* meta_out) {
   auto bad = [&](const std::string& m) { return Status::error("checkpoint " + path + ": " + m); };
-  std::ifstream f(path, std::ios::binary);
-  if (!f) return bad("cannot open");
-  std::string magic, header_line;
-  std::getline(f, magic);
-  if (magic != kMagic) return bad("not a criticvla checkpoint (expected '" + std::string(kMagic) + "' on line 1)");
-  std::getline(f, header_line);
-  nlohmann::json header;
-  try {
-    header = nlohmann::json::parse(header_line);
-  } catch (const std::exception&) {
-    return bad("header (line 2) is not valid JSON");
-  }
-  if (!header.is_object() || !header.contains("config") || !header.contains("payload_bytes"))
-    return bad("header lacks config or payload_bytes");
+  auto parts = lean::read_checkpoint_parts(path);  // magic, header, payload size
+  if (!parts) return parts.status();
+  const nlohmann::json& header = parts->header;
+  const std::vector<char>& payload = parts->payload;
   auto cfg = ModelConfig::from_json(header["config"]);
   if (!cfg) return bad(cfg.message());
   if (expected) {
@@ -1199,10 +1158,6 @@ Result<Engine> Engine::load(const std::string& path, const ModelConfig* expected
     if (!d.empty()) return bad("another architecture: " + d + " (checkpoint vs expected)");
   }
   if (auto st = cfg->finalize(); !st) return bad(st.message());
-  std::vector<char> payload((std::istreambuf_iterator<char>(f)), std::istreambuf_iterator<char>());
-  if (payload.size() != header["payload_bytes"].get<size_t>())
-    return bad("payload is " + std::to_string(payload.size()) + " bytes, header says " +
-               header["payload_bytes"].dump() + " (truncated?)");
   // Building the module draws its (then overwritten) initial weights: keep the caller's RNG state.
   auto gen = at::detail::getDefaultCPUGenerator();
   Tensor rng_state = gen.get_state();
@@ -1238,6 +1193,8 @@ Result<Engine> Engine::load(const std::string& path, const ModelConfig* expected
   } catch (const std::exception& e) {
     return bad(first_line(e.what()));
   }
+  engine->impl_->source_path = path;
+  engine->impl_->source_key = engine->impl_->all_weights_key();
   if (meta_out) {
     meta_out->stage = header.value("stage", "");
     meta_out->manifest = header.value("manifest", nlohmann::json::object());

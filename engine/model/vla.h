@@ -24,6 +24,8 @@
 
 #include "engine/model/config.h"
 #include "engine/model/engine.h"
+#include "engine/model/lean/inputs.h"
+#include "engine/model/lean/lean.h"
 #include "engine/model/tokenizer.h"
 
 namespace cvla::model {
@@ -112,15 +114,7 @@ struct FrameBatch {
   Tensor motion;   // [B, 4]: motion_features of each frame
   Tensor polish;   // [B, polish_frame_inputs]: polish_features of each frame (undefined without a polish adaptor)
 };
-// The first n target points of `pts` (nearest first) as x, y pairs into out[0 .. 2n): the last
-// point repeated where there are fewer, zeros when there are none.
-void put_targets(const std::vector<Vec2>& pts, int n, float* out);
-// What the polish adaptor reads of a frame (ModelConfig::polish_targets = K): the first K target
-// points times target_scale, the speed times speed_scale, then the frame's motion_features.
-std::vector<float> polish_features(const SensorFrame& f, const ModelConfig& c);
-// What a speed_history critic reads of the ego's motion: v - v(-0.25 s) and v(-0.25 s) - v(-0.5 s)
-// in m/s (0 where a past speed is unknown), then 1/0 for each difference being known.
-std::array<float, 4> motion_features(double speed, const std::array<double, 2>& past, const std::array<bool, 2>& known);
+// put_targets, polish_features, motion_features: engine/model/lean/inputs.h (shared with the lean path).
 struct PlanBatch {
   Tensor route;  // [B, 20, 2]
   Tensor speed;  // [B, 10, 2]
@@ -284,6 +278,18 @@ struct Engine::Impl {
   // Single-frame context tensor [1, N, d] and the frame batch it came from.
   Result<FrameBatch> frame_input(const SensorFrame& f) const;
   const std::vector<LayerWeights>& merged_weights();  // cached until any weight changes
+  // The lean backend (Engine::prepare): built for the weights and config whose key it records.
+  std::unique_ptr<lean::Model> lean;
+  int64_t lean_key = -1;
+  // The checkpoint file this engine was loaded from and the weights key then ("" once the
+  // config changed: the file no longer describes the model).
+  std::string source_path;
+  int64_t source_key = -1;
+  // Every parameter's and buffer's identity and version: changes with any in-place update or
+  // replacement of a weight.
+  int64_t all_weights_key();
+  // The lean model of the current weights, from the tensors in memory.
+  Result<std::unique_ptr<lean::Model>> lean_from_memory();
 
  private:
   // Replaces the model by one of `grown_config` (which only adds critic weights) with every
