@@ -1,6 +1,7 @@
 // criticvla bench engine: per-frame latency of the CriticVLA engine on one core (Stage-1 alone and
-// with one critic step), parameter counts, FLOPs per frame against the measured torch::mm rate,
-// and training samples/s for each stage.
+// with one critic step) on both backends side by side (torch, lean), parameter counts, FLOPs per
+// frame against the floor (the measured torch::mm and Eigen GEMM rates, in the same run), and
+// training samples/s for each stage.
 #include <fmt/format.h>
 
 #include <algorithm>
@@ -15,6 +16,7 @@
 
 #include "apps/commands.h"
 #include "engine/model/engine.h"
+#include "engine/model/lean/ops.h"
 #include "engine/train/trainer.h"
 
 namespace cvla::app {
@@ -154,13 +156,26 @@ void run_engine_bench(const EngineBenchOptions& o) {
   }
   double load[3] = {0, 0, 0};
   if (getloadavg(load, 3) < 1) load[0] = -1;
-  line("latency per frame, ms, over %d frames after 10 warm-up frames (load average %.2f on %u cores):", o.frames,
-       load[0], std::thread::hardware_concurrency());
-  line("  %-52s %9s %9s %9s %9s", "case", "cpu med", "wall med", "wall p90", "wall min");
+  if (Status st = e.prepare(model::Backend::Lean); !st) return fail(kExitFailed, st.message());
+  // Every case's FLOPs need its critique length: the torch run of each case comes first.
+  line("latency per frame, ms, median over %d frames after 10 warm-up frames (load average %.2f on %u cores); "
+       "cpu = this thread's CPU time, wall = wall clock:",
+       o.frames, load[0], std::thread::hardware_concurrency());
+  line("  %-52s %9s %9s %9s %9s %7s %9s", "case", "torch cpu", "lean cpu", "torch wall", "lean wall", "speedup",
+       "lean crit");
+  struct Row {
+    double flops = 0, torch_cpu = 0, lean_cpu = -1;
+  };
+  std::vector<Row> rows;
   double text_tokens = 0;
   for (size_t i = 0; i < cases.size(); ++i) {
-    auto t = time_frames(e, frames, o.frames, cases[i].s);
+    model::EngineSettings ts = cases[i].s, ls = cases[i].s;
+    ts.backend = model::Backend::Torch, ls.backend = model::Backend::Lean;
+    auto t = time_frames(e, frames, o.frames, ts);
     if (!t) return fail(kExitFailed, t.message());
+    const bool lean_runs = ls.expect_beams == 0 || ls.mode != model::CriticMode::Language;
+    Result<Timing> l = lean_runs ? time_frames(e, frames, o.frames, ls) : Result<Timing>(Timing{});
+    if (!l) return fail(kExitFailed, l.message());
     if (i == 1) text_tokens = t->tokens;
     std::string extra;
     if (cases[i].s.mode != model::CriticMode::None) {
@@ -169,18 +184,42 @@ void run_engine_bench(const EngineBenchOptions& o) {
                     100.0 * t->well_formed);
       extra = b;
     }
-    line("  %-52s %9.3f %9.3f %9.3f %9.3f%s", cases[i].name, t->cpu_median, t->median, t->p90, t->min, extra.c_str());
+    if (!cases[i].s.kv_cache) extra += " (lean always caches)";
+    auto fl = model::estimate_flops(c, static_cast<int>(t->tokens + 0.5));
+    Row r;
+    r.flops = cases[i].s.mode == model::CriticMode::None       ? fl.stage1
+              : cases[i].s.mode == model::CriticMode::Implicit ? fl.stage1 + fl.implicit_critic
+                                                               : fl.stage1 + fl.critic;
+    r.torch_cpu = t->cpu_median;
+    if (lean_runs) {
+      r.lean_cpu = l->cpu_median;
+      line("  %-52s %9.3f %9.3f %9.3f %9.3f %6.1fx %9.3f%s", cases[i].name, t->cpu_median, l->cpu_median, t->median,
+           l->median, t->cpu_median / l->cpu_median, l->critic_median, extra.c_str());
+    } else {
+      line("  %-52s %9.3f %9s %9.3f %9s %7s %9s%s", cases[i].name, t->cpu_median, "-", t->median, "-", "", "",
+           (extra + " (lean: not run, backend=torch)").c_str());
+    }
+    rows.push_back(r);
   }
-  line("  (cpu = this thread's CPU time per frame: the one-core latency without the time other processes held "
-       "the core)");
+  line("  (lean crit = the critic part of lean's wall time, Stage-1 excluded)");
   auto fl = model::estimate_flops(c, static_cast<int>(text_tokens + 0.5));
   double gflops = model::measure_matmul_gflops();
+  double eigen_gflops = model::lean::measure_gemm_gflops();
   line("FLOPs per frame (analytic, 2 x multiply-adds): Stage-1 %.2f MFLOP (vision %.2f), critic step "
        "%.2f MFLOP (%d text tokens), implicit critic step %.2f MFLOP",
        fl.stage1 / 1e6, fl.vision / 1e6, fl.critic / 1e6, fl.text_tokens, fl.implicit_critic / 1e6);
-  line("torch::mm 6400x128 @ 128x512, one thread: %.1f GFLOP/s -> at that rate Stage-1 would take %.3f ms, "
-       "Stage-1 + critic %.3f ms",
-       gflops, fl.stage1 / gflops / 1e6, (fl.stage1 + fl.critic) / gflops / 1e6);
+  line("floor: torch::mm 6400x128 @ 128x512, one thread: %.1f GFLOP/s; Eigen GEMM (the lean build), same shape: "
+       "%.1f GFLOP/s",
+       gflops, eigen_gflops);
+  line("  %-52s %9s %9s %10s %10s", "case", "MFLOP", "floor ms", "torch/floor", "lean/floor");
+  for (size_t i = 0; i < cases.size(); ++i) {
+    const double floor_ms = rows[i].flops / gflops / 1e6;  // at the torch::mm rate
+    char lean_ratio[32] = "-";
+    if (rows[i].lean_cpu >= 0) std::snprintf(lean_ratio, sizeof lean_ratio, "%.1fx", rows[i].lean_cpu / floor_ms);
+    line("  %-52s %9.2f %9.3f %9.1fx %10s", cases[i].name, rows[i].flops / 1e6, floor_ms, rows[i].torch_cpu / floor_ms,
+         lean_ratio);
+  }
+  line("  (floor ms = the case's FLOPs at the torch::mm rate; at the Eigen rate it is %.2fx that)", gflops / eigen_gflops);
   if (o.train) {
     for (bool stage2 : {false, true}) {
       auto fresh = model::Engine::create(c, o.seed + 1);  // the probe trains: never the loaded weights

@@ -48,6 +48,8 @@ nlohmann::json sample_eval_json(const train::SampleEval& e, bool critic) {
 
 }  // namespace
 
+void add_eval_agree_command(CLI::App& eval);  // apps/cmd_eval_agree.cc
+
 void add_eval_commands(CLI::App& app) {
   auto* ev = app.add_subcommand("eval", "Evaluate checkpoints");
   ev->require_subcommand(1);
@@ -184,6 +186,7 @@ void add_eval_commands(CLI::App& app) {
     else
       std::cout << rep->to_text();
   });
+  add_eval_agree_command(*ev);
 }
 
 }  // namespace cvla::app
