@@ -107,6 +107,9 @@ struct ModelAgentSettings {
                 "which route points a step hands on: refined (the paper), flagged, input (speed-only ablation)")
         .integer("expect_beams", [](S& s) -> int& { return s.engine.expect_beams; }, 0, kMaxExpectBeams,
                  "A1 = mean refinement over the K most probable decision prefixes (0: greedy; not in the paper)")
+        .choice("backend", [](S& s) -> Backend& { return s.engine.backend; },
+                std::vector<std::pair<std::string, Backend>>{{"lean", Backend::Lean}, {"torch", Backend::Torch}},
+                "lean: the plain C++/Eigen inference path; torch: libtorch, the reference (expect_beams needs it)")
         .choice("polish", [](S& s) -> PolishMode& { return s.engine.polish; },
                 std::vector<std::pair<std::string, PolishMode>>{{"on", PolishMode::On},
                                                                  {"off", PolishMode::Off},
@@ -175,6 +178,8 @@ class ModelAgent : public Agent {
     }
     if (Status st = settings_.check_for(e->config()); !st)
       return Status::error(fmt::format("{}: checkpoint {}: {}", me, path, st.message()));
+    // The lean path reads every tensor now, so a checkpoint it cannot run fails setup, never a route.
+    if (Status st = e->prepare(settings_.backend); !st) return Status::error(me + ": " + st.message());
     engine_ = std::make_unique<Engine>(std::move(*e));
     model_path_ = path;
     last_.reset();
