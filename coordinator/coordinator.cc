@@ -260,6 +260,11 @@ proto::Message Broker::heartbeat() const {
   hb.dead_beats = spec_.dead_after_beats;
   return hb;
 }
+bool is_retried_status(const std::string& status) {
+  return status == "Failed - Agent crashed" || status == "Failed - Simulation crashed" ||
+         status == "Failed - Agent couldn't be set up";
+}
+
 void Broker::on_result(WorkerState& w, proto::Message&& m) {
   const std::string rid = w.rid;
   auto it = index_.find(m.job_id);
@@ -294,6 +299,18 @@ void Broker::on_result(WorkerState& w, proto::Message&& m) {
       else line(fmt::format("job {}: {} (ignored)", j.job.id, why));
       return;
     }
+  }
+  // A crash (the agent's process or server, the simulation) is retried like a lost worker: the
+  // route runs again, up to `retries` attempts; the last attempt's record is stored as it is.
+  if (const std::string status = m.record.value("status", std::string()); is_retried_status(status) &&
+      j.failures + 1 < spec_.retries && j.s == JobState::S::Running && j.worker == rid) {
+    send(rid, ack);
+    std::string why = status;
+    if (m.record.contains("criticvla") && m.record["criticvla"].is_object())
+      if (auto st = m.record["criticvla"].value("agent_stats", nlohmann::json::object()); st.is_object())
+        if (auto e = st.value("error", std::string()); !e.empty()) why += " (" + e.substr(0, 200) + ")";
+    fail_attempt(idx, why);
+    return;
   }
   int attempt = dispatched.attempt;
   if (m.record.contains("criticvla") && m.record["criticvla"].is_object() &&

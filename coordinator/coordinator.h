@@ -26,6 +26,10 @@
 //   then on, one per worker with nothing queued behind, so a job that keeps crashing its worker is
 //   charged exactly. A job with spec.retries failed attempts is stored with the record of
 //   hooks.failed_record ("Failed - Simulation crashed") and the campaign goes on.
+// - Crash records: a result whose status is "Failed - Agent crashed", "Failed - Simulation
+//   crashed" or "Failed - Agent couldn't be set up" (a policy server that died or was not up, a
+//   simulator crash) is acknowledged and counts as a failed attempt while attempts remain; the
+//   last attempt's record is stored as it is (is_retried_status).
 // - Local workers: `local_workers` processes of `worker_exe worker --connect ...` are started,
 //   die with the coordinator (PR_SET_PDEATHSIG), are replaced when they die while jobs remain,
 //   and are stopped (stop message, then SIGKILL after a grace period) at the end.
@@ -51,6 +55,9 @@
 #include "core/status.h"
 
 namespace cvla {
+
+// The record statuses that are retried as failed attempts (see Crash records above).
+bool is_retried_status(const std::string& status);
 
 class Store;
 

@@ -11,6 +11,7 @@
 #include <set>
 
 #include "coordinator/coordinator.h"
+#include "core/clock.h"
 #include "core/version.h"
 #include "protocol/protocol.h"
 #include "results/scoring.h"
@@ -20,14 +21,6 @@ namespace cvla {
 
 namespace {
 
-std::string iso_utc_now() {
-  std::time_t t = std::time(nullptr);
-  std::tm tm{};
-  gmtime_r(&t, &tm);
-  char buf[32];
-  std::strftime(buf, sizeof buf, "%Y-%m-%dT%H:%M:%SZ", &tm);
-  return buf;
-}
 
 Result<int64_t> add_run(Store& store, const CampaignSpec& spec, int64_t campaign_id, const Variant& v, uint64_t seed) {
   RunInfo r;
@@ -129,7 +122,7 @@ Result<Plan> plan_campaign(Store& store, const CampaignSpec& spec, const std::st
     c.code_version = git_version();
     c.host = proto::host_name();
     c.tags = spec.tags;
-    c.started = iso_utc_now();
+    c.started = utc_now();
     auto id = store.create_campaign(c);
     if (!id) return Status::error("store: " + id.message());
     plan.campaign_id = *id;

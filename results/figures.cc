@@ -10,13 +10,6 @@
 
 namespace cvla {
 
-const std::array<const char*, kB2dInfractionKinds> kB2dInfractionKeys = {
-    "collisions_layout",     "collisions_pedestrian",
-    "collisions_vehicle",    "red_light",
-    "stop_infraction",       "outside_route_lanes",
-    "min_speed_infractions", "yield_emergency_vehicle_infractions",
-    "scenario_timeouts",     "route_dev",
-    "vehicle_blocked",       "route_timeout"};
 
 int b2d_infraction_index(const std::string& key) {
   for (int i = 0; i < kB2dInfractionKinds; ++i)

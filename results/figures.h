@@ -16,6 +16,7 @@
 //   (criticvla.scenario_type, else the scenario_name before its last '_'), and the
 //   Traffic_Signs inputs route_points / first_junction_point (0 / -1 when unknown).
 #pragma once
+#include "core/infractions.h"
 #include <array>
 #include <nlohmann/json.hpp>
 #include <string>
@@ -24,9 +25,9 @@
 
 namespace cvla {
 
-constexpr int kB2dInfractionKinds = 12;
+constexpr int kB2dInfractionKinds = kInfractionKeyCount;
 // Bench2Drive's infraction list keys in record order (spec 5.1).
-extern const std::array<const char*, kB2dInfractionKinds> kB2dInfractionKeys;
+inline constexpr const std::array<const char*, kB2dInfractionKinds>& kB2dInfractionKeys = kInfractionKeys;
 // Index into kB2dInfractionKeys, -1 for an unknown key.
 int b2d_infraction_index(const std::string& key);
 // Indices of the keys the rules name.

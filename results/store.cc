@@ -30,6 +30,7 @@
 #include <map>
 #include <mutex>
 
+#include "core/clock.h"
 #include "results/sqlite_db.h"
 
 namespace cvla {
@@ -198,14 +199,6 @@ std::string join(const std::vector<std::string>& v, const std::string& sep) {
   return out;
 }
 
-std::string utc_now() {
-  std::time_t t = std::time(nullptr);
-  std::tm tm{};
-  gmtime_r(&t, &tm);
-  char buf[32];
-  std::strftime(buf, sizeof buf, "%Y-%m-%dT%H:%M:%SZ", &tm);
-  return buf;
-}
 
 // JSON text for storage; invalid UTF-8 is replaced (U+FFFD) instead of throwing, so a result with
 // a bad byte in a message is still stored.

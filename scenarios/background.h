@@ -37,7 +37,7 @@
 #include <vector>
 
 #include "core/geometry.h"
-#include "scenarios/rng.h"
+#include "core/rng.h"
 #include "sim/route_runner.h"
 
 namespace cvla {

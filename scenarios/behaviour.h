@@ -20,7 +20,7 @@
 #include "core/geometry.h"
 #include "scenarios/background.h"
 #include "scenarios/catalog.h"
-#include "scenarios/rng.h"
+#include "core/rng.h"
 #include "sim/route_runner.h"
 
 namespace cvla {

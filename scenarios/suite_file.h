@@ -58,7 +58,7 @@
 
 #include "core/status.h"
 #include "scenarios/catalog.h"
-#include "scenarios/rng.h"
+#include "core/rng.h"
 
 namespace cvla {
 

@@ -11,7 +11,7 @@
 
 #include "core/scene.h"
 #include "core/status.h"
-#include "scenarios/rng.h"
+#include "core/rng.h"
 
 namespace cvla {
 

@@ -1,5 +1,7 @@
 #include "sim/criteria.h"
 
+#include "core/infractions.h"
+
 #include <algorithm>
 #include <cmath>
 #include <limits>
@@ -38,21 +40,8 @@ int window_end(int start, int window, size_t n) {
 // Names
 
 const char* json_key(InfractionKind k) {
-  switch (k) {
-    case InfractionKind::CollisionLayout: return "collisions_layout";
-    case InfractionKind::CollisionPedestrian: return "collisions_pedestrian";
-    case InfractionKind::CollisionVehicle: return "collisions_vehicle";
-    case InfractionKind::RedLight: return "red_light";
-    case InfractionKind::StopSign: return "stop_infraction";
-    case InfractionKind::OutsideRouteLanes: return "outside_route_lanes";
-    case InfractionKind::MinSpeed: return "min_speed_infractions";
-    case InfractionKind::YieldEmergency: return "yield_emergency_vehicle_infractions";
-    case InfractionKind::ScenarioTimeout: return "scenario_timeouts";
-    case InfractionKind::RouteDeviation: return "route_dev";
-    case InfractionKind::VehicleBlocked: return "vehicle_blocked";
-    case InfractionKind::RouteTimeout: return "route_timeout";
-  }
-  return "?";
+  const int i = static_cast<int>(k);  // the enum is in the list order
+  return i >= 0 && i < kInfractionKeyCount ? kInfractionKeys[i] : "?";
 }
 
 const std::vector<InfractionKind>& all_infraction_kinds() {

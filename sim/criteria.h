@@ -96,6 +96,7 @@ struct CriteriaTick {
   double speed_limit = 13.89;          // ego's current lane limit, m/s
 };
 
+// In the order of kInfractionKeys (core/infractions.h): json_key() indexes it.
 enum class InfractionKind {
   CollisionLayout,
   CollisionPedestrian,

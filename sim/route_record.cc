@@ -4,6 +4,7 @@
 #include <cmath>
 #include <ctime>
 
+#include "core/clock.h"
 #include "core/pyround.h"
 
 namespace cvla {
@@ -159,14 +160,7 @@ RouteRecord make_record(const RouteCriteria& c, const RouteRecord& base) {
   return r;
 }
 
-std::string wall_time_now() {
-  std::time_t now = std::time(nullptr);
-  std::tm tm{};
-  localtime_r(&now, &tm);
-  char buf[32];
-  std::strftime(buf, sizeof buf, "%Y-%m-%dT%H:%M:%S", &tm);
-  return buf;
-}
+std::string wall_time_now() { return local_now(); }
 
 // ---------------------------------------------------------------------------------------------
 // JSON out

@@ -14,6 +14,8 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include "core/rng.h"
+
 namespace cvla {
 
 namespace {
@@ -96,19 +98,6 @@ BGR signal_color(SignalColor c) {
   }
   return kLightOff;
 }
-
-// Deterministic noise: splitmix64.
-struct Rng {
-  uint64_t s;
-  uint64_t next() {
-    uint64_t z = (s += 0x9E3779B97F4A7C15ull);
-    z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
-    z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
-    return z ^ (z >> 31);
-  }
-  double uniform() { return (next() >> 11) * (1.0 / 9007199254740992.0); }
-  int below(int n) { return static_cast<int>(next() % static_cast<uint64_t>(std::max(n, 1))); }
-};
 
 uint64_t seed_from_time(double t) {
   uint64_t bits = 0;
@@ -848,7 +837,7 @@ void rain_pass(cv::Mat& img, const WeatherFx& fx, double time) {
   const size_t n = img.total() * img.channels();
   uint8_t* d = img.data;
   for (size_t i = 0; i < n; ++i) d[i] = lut[d[i]];
-  Rng rng{seed_from_time(time)};
+  Rng rng(seed_from_time(time));
   const int W = img.cols, H = img.rows;
   const int streaks = static_cast<int>((W * H / 800.0) * fx.rain) + 4;
   const BGR sc_col{198, 196, 192};

@@ -18,23 +18,6 @@ const char* to_string(PerturbKind k) {
   return "?";
 }
 
-uint64_t SeedStream::next() {
-  state_ += 0x9E3779B97F4A7C15ULL;
-  uint64_t z = state_;
-  z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ULL;
-  z = (z ^ (z >> 27)) * 0x94D049BB133111EBULL;
-  return z ^ (z >> 31);
-}
-
-double SeedStream::uniform() { return static_cast<double>(next() >> 11) * 0x1.0p-53; }
-
-double SeedStream::uniform(double lo, double hi) { return lo + (hi - lo) * uniform(); }
-
-int SeedStream::uniform_int(int lo, int hi) {
-  uint64_t span = static_cast<uint64_t>(hi - lo) + 1;
-  return lo + static_cast<int>(next() % span);
-}
-
 namespace {
 
 std::array<double, kSpeedPoints + 1> expert_arc_lengths(const Plan& p) {

@@ -9,6 +9,7 @@
 #include <optional>
 #include <vector>
 
+#include "core/rng.h"
 #include "engine/criticdrive/critic.h"
 #include "engine/criticdrive/kinematics.h"
 #include "engine/criticdrive/zones.h"
@@ -81,17 +82,7 @@ struct EpasOptions {
 std::vector<Perturbation> sample_perturbations(const CriticInput& in, const std::vector<AdjacentZone>& zones,
                                                uint64_t seed, const EpasOptions& opt = EpasOptions());
 
-// The deterministic stream behind sample_perturbations: SplitMix64, uniform doubles in [0, 1).
-class SeedStream {
- public:
-  explicit SeedStream(uint64_t seed) : state_(seed) {}
-  uint64_t next();
-  double uniform();                        // [0, 1)
-  double uniform(double lo, double hi);    // [lo, hi)
-  int uniform_int(int lo, int hi);         // {lo..hi}
-
- private:
-  uint64_t state_;
-};
+// The deterministic stream behind sample_perturbations: the one seeded stream (core/rng.h).
+using SeedStream = Rng;
 
 }  // namespace cvla::criticdrive

@@ -2,8 +2,9 @@
 policy, with one fault injected at observation `--at`; and raw servers for metadata faults.
 
     fault_server.py --port P --mode MODE [--at N]
-MODE: ok | text (infer raises) | badkey | nan | hang (never answers) | kill (SIGKILL itself) |
-      nometa (never sends metadata) | metalist (metadata is a msgpack array)
+MODE: ok | text (infer raises) | textonce (infer raises in the first episode only) | badkey | nan |
+      hang (never answers) | kill (SIGKILL itself) | nometa (never sends metadata) |
+      metalist (metadata is a msgpack array)
 """
 import argparse
 import asyncio
@@ -28,11 +29,16 @@ class Faulty:
         self.inner = RulePolicy(action=action)
         self.metadata = dict(self.inner.metadata, name=f"fault_{mode}")
         self.mode, self.at = mode, at
+        self.episodes = 0  # connections that sent an observation (planning only reads the metadata)
 
     def infer(self, obs):
         a = self.inner.infer(obs)
+        if obs["step"] == 0:
+            self.episodes += 1
         if obs["step"] < self.at:
             return a
+        if self.mode == "textonce" and self.episodes == 1:
+            raise RuntimeError(f"injected fault at step {obs['step']} of the first episode")
         if self.mode == "text":
             raise RuntimeError(f"injected fault at step {obs['step']}")
         if self.mode == "badkey":

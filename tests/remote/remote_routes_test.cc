@@ -295,6 +295,28 @@ TEST(RemoteCampaign, TwoWorkersShareOneServerAndTheConfigNamesIt) {
   EXPECT_NE(r.output().find("agent.server_digest"), std::string::npos) << r.output();
 }
 
+// A server that fails the first episode: the route ends "Failed - Agent crashed", the coordinator
+// counts a failed attempt and runs it again; the second attempt's record is the one stored.
+TEST(RemoteCampaign, AServerThatFailsOnceCompletesWithTheRetry) {
+  REQUIRE_PYTHON();
+  auto s = fault_server("textonce");
+  ASSERT_TRUE(s);
+  const std::string spec = s->dir + "/c.toml", db = s->dir + "/c.db";
+  write_text(spec, "name = \"retry\"\nsuite = \"smoke\"\nroutes = [0]\nseeds = [0]\nagent = \"remote\"\n"
+                   "retries = 2\n[settings]\n\"agent.url\" = \"" + s->url() + "\"\n");
+  Proc c(campaign_args(spec, db, 1), s->dir + "/campaign.txt");
+  ASSERT_EQ(c.wait(600), 0) << c.output();
+  EXPECT_NE(c.output().find("Failed - Agent crashed"), std::string::npos) << c.output();
+  EXPECT_NE(c.output().find("re-queued (attempt 2 of 2)"), std::string::npos) << c.output();
+  auto stored = read_campaign(db, "retry");
+  ASSERT_TRUE(stored.finished);
+  ASSERT_EQ(stored.results.size(), 1u);
+  const auto& recs = stored.results.begin()->second;
+  ASSERT_EQ(recs.size(), 1u);  // stored once: the retry's
+  EXPECT_EQ(recs[0]["status"], "Completed") << error_of(recs[0]);
+  EXPECT_EQ(recs[0]["criticvla"]["attempt"], 2);
+}
+
 TEST(RemoteCampaign, PlanningNeedsTheServer) {
   REQUIRE_PYTHON();
   const std::string dir = temp_dir("remote-plan");

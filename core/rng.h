@@ -1,6 +1,8 @@
-// A small deterministic random stream for scenario generation and behaviours: SplitMix64 with
-// its own uniform/normal maps, so draws are identical on every platform and standard library
-// (std::*_distribution are not specified bit for bit).
+// The one seeded random stream: SplitMix64 with its own uniform / integer / normal maps, so draws
+// are identical on every platform and standard library (std::*_distribution are not specified bit
+// for bit). Used by the scenarios, the sensors' noise, the CriticDrive perturbations and the
+// collector. (scenarios' jx::Draws is another generator on purpose: the committed suite files were
+// generated with its hash chain.)
 #pragma once
 #include <cmath>
 #include <cstdint>
@@ -25,11 +27,18 @@ class Rng {
   // [0, 1)
   double uniform() { return static_cast<double>(next() >> 11) * (1.0 / 9007199254740992.0); }
   double uniform(double lo, double hi) { return lo + (hi - lo) * uniform(); }
-  // An integer in [lo, hi], both included.
+  // An integer in [lo, hi], both included; an empty or one-value range takes no draw.
   int64_t integer(int64_t lo, int64_t hi) {
     if (hi <= lo) return lo;
     return lo + static_cast<int64_t>(next() % static_cast<uint64_t>(hi - lo + 1));
   }
+  // The same map, but always one draw (hi >= lo): the CriticDrive perturbation stream's.
+  int uniform_int(int lo, int hi) {
+    const uint64_t span = static_cast<uint64_t>(hi - lo) + 1;
+    return lo + static_cast<int>(next() % span);
+  }
+  // [0, n) for n >= 1 (one draw; n < 1 reads as 1).
+  int below(int n) { return static_cast<int>(next() % static_cast<uint64_t>(n < 1 ? 1 : n)); }
   bool chance(double p) { return uniform() < p; }
   // Normal draw (Box-Muller, one value per call).
   double normal(double mean, double sd) {
