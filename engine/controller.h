@@ -4,8 +4,13 @@
 // the trajectory it actually executes.
 //
 // Design after SimLingo / TransFuser++ (values from ../shared/spec/expert_and_controller.md):
-// - Lateral: a PID on the heading error to an aim point on the route points, the aim distance
-//   growing with speed (clip(0.9755 * v[km/h] + 1.915, 24, 105) / 10 m, i.e. 2.4 .. 10.5 m); the
+// - Lateral: the route points are interpolated with PCHIP (piecewise cubic Hermite, Fritsch-
+//   Carlson slopes, core/pchip.h; the paper's "Vehicle control": "the predicted waypoints are
+//   interpolated using piecewise cubic Hermite interpolation"): x(t) and y(t) over the cumulative
+//   chord length t of origin -> route[0] -> ... -> route[19], sampled every kPchipStep m of t.
+//   The aim point is the point at the aim distance along that curve (ControllerConfig::
+//   route_interp = Linear: along the straight segments, as before). Then a PID on the heading
+//   error to the aim point, the aim distance growing with speed (clip(0.9755 * v[km/h] + 1.915, 24, 105) / 10 m, i.e. 2.4 .. 10.5 m); the
 //   heading error is normalised by 90 degrees; kp 3.118, ki 0.641, kd 1.378 over a 6-sample window
 //   (carla_garage nav_planner LateralPIDController). The PID output is a steer command for the
 //   reference car's steering (steer 1 = kReferenceMaxSteerRad road-wheel angle); it is rescaled
@@ -22,6 +27,7 @@
 // difference of the last two samples (per step, not per second): the gains assume 20 Hz steps.
 #pragma once
 #include <deque>
+#include <vector>
 
 #include "core/scene.h"
 
@@ -64,7 +70,15 @@ constexpr int kStuckThreshold = 800;
 constexpr int kCreepSteps = 15;
 constexpr double kCreepThrottle = 0.4;
 constexpr double kStuckSpeed = 0.1;    // m/s: slower counts as standing
+// PCHIP route: the curve is sampled every this many metres of chord length (ours).
+constexpr double kPchipStep = 0.1;
 }  // namespace ctrl
+
+// How the aim point is taken from the route points.
+enum class RouteInterp {
+  Pchip,   // along the PCHIP curve through the points (the paper's controller; default)
+  Linear,  // along the straight segments between them
+};
 
 struct ControllerConfig {
   double turn_kp = ctrl::kTurnKp, turn_ki = ctrl::kTurnKi, turn_kd = ctrl::kTurnKd;
@@ -81,6 +95,7 @@ struct ControllerConfig {
   int stuck_threshold = ctrl::kStuckThreshold;
   int creep_steps = ctrl::kCreepSteps;
   double creep_throttle = ctrl::kCreepThrottle;
+  RouteInterp route_interp = RouteInterp::Pchip;
 };
 
 // A PID over a sliding window, as carla_garage's PIDController: integral = window mean,
@@ -114,6 +129,13 @@ double aim_distance_for_speed(double speed);
 // The point `distance` metres along the polyline origin -> route[0] -> ... -> route[19], ego frame
 // (the last point when the route is shorter).
 Vec2 point_along_route(const Plan& plan, double distance);
+// The PCHIP curve through origin -> route[0] -> ... -> route[19] (points closer than 1e-9 m to the
+// previous kept one are dropped), sampled every `step` m of chord length: starts at the origin,
+// passes through every kept route point (each is a sample) and ends at the last.
+std::vector<Vec2> pchip_route(const Plan& plan, double step = ctrl::kPchipStep);
+// The point `distance` metres along pchip_route(plan) (arc length of the sampled curve; the last
+// point when the curve is shorter). Allocates nothing: the controller calls it every step.
+Vec2 point_along_pchip_route(const Plan& plan, double distance);
 
 class PlanController {
  public:

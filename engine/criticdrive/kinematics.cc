@@ -3,6 +3,8 @@
 #include <algorithm>
 #include <cmath>
 
+#include "core/pchip.h"
+
 namespace cvla::criticdrive {
 
 namespace {
@@ -96,23 +98,11 @@ SpeedReference SpeedReference::from_waypoints(const std::array<Vec2, kSpeedPoint
 SpeedReference SpeedReference::from_arc_lengths(const std::array<double, kSpeedPoints + 1>& s) {
   SpeedReference r;
   r.s_ = s;
-  constexpr int n = kSpeedPoints + 1;
-  const double h = kSpeedDt;
-  std::array<double, kSpeedPoints> del{};
-  for (int k = 0; k < n - 1; ++k) del[k] = (s[k + 1] - s[k]) / h;
-  // Interior slopes: harmonic mean of the neighbouring secants (equal spacing), 0 at extrema.
-  for (int k = 1; k < n - 1; ++k) {
-    double a = del[k - 1], b = del[k];
-    r.d_[k] = (a * b <= 0) ? 0.0 : 2.0 / (1.0 / a + 1.0 / b);
-  }
-  auto end_slope = [](double d0, double d1) {
-    double d = (3.0 * d0 - d1) / 2.0;
-    if ((d > 0) != (d0 > 0) || d0 == 0) return 0.0;
-    if ((d0 > 0) != (d1 > 0) && std::abs(d) > 3.0 * std::abs(d0)) return 3.0 * d0;
-    return d;
-  };
-  r.d_[0] = end_slope(del[0], del[1]);
-  r.d_[n - 1] = end_slope(del[n - 2], del[n - 3]);
+  // Fritsch-Carlson slopes (core/pchip.h) at the knots t_k = 0.25 k (exact in binary, so the
+  // spacing is exactly equal and the helper takes its equal-spacing forms).
+  std::array<double, kSpeedPoints + 1> t{};
+  for (int k = 0; k <= kSpeedPoints; ++k) t[k] = kSpeedDt * k;
+  pchip_slopes(t.data(), s.data(), kSpeedPoints + 1, r.d_.data());
   r.finish();
   return r;
 }

@@ -55,7 +55,7 @@ class TrackPath {
 
 // The longitudinal reference: arc length s(t) through (0.25 k, s_k), k = 0..10, where s_k is the
 // cumulative distance between consecutive speed waypoints (W_0 = origin), interpolated with a
-// monotone cubic (PCHIP, Fritsch-Carlson) so speed and acceleration references are continuous.
+// monotone cubic (PCHIP, Fritsch-Carlson: core/pchip.h) so speed and acceleration references are continuous.
 // After 2.5 s the reference continues at the final slope.
 class SpeedReference {
  public:
