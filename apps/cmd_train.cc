@@ -12,11 +12,14 @@
 #include <cstdio>
 #include <functional>
 #include <filesystem>
+#include <fstream>
 #include <iostream>
 #include <memory>
 
 #include "apps/commands.h"
 #include "apps/train_data.h"
+#include "core/hash.h"
+#include "core/version.h"
 #include "engine/model/engine.h"
 #include "engine/train/data_split.h"
 #include "engine/train/synthetic_samples.h"
@@ -90,7 +93,7 @@ namespace {
 
 struct TrainCli {
   train::TrainOptions opt;
-  std::string data, mix = "full", critic = "language", fold;
+  std::string data, mix = "full", critic = "language", fold, provenance;
   bool no_augment = false, resplit = false;
 };
 
@@ -131,6 +134,43 @@ void add_common(CLI::App* c, TrainCli& o) {
       ->check(CLI::Range(1, 10000));
   c->add_option("--log-every", t.log_every, "Progress line every N steps (0: none; default 50)")
       ->check(CLI::Range(0, 1000000));
+  c->add_option("--provenance", o.provenance,
+                "A JSON object (or a file holding one) recorded in every checkpoint's manifest under \"provenance\", "
+                "beside the exact command, the code version and the data's digest (models build passes the recipe "
+                "and its step)");
+}
+
+// The exact command line of this process (argv, from /proc/self/cmdline).
+nlohmann::json command_line() {
+  std::ifstream f("/proc/self/cmdline", std::ios::binary);
+  std::string all((std::istreambuf_iterator<char>(f)), std::istreambuf_iterator<char>());
+  nlohmann::json argv = nlohmann::json::array();
+  size_t at = 0;
+  while (at < all.size()) {
+    size_t end = all.find('\0', at);
+    if (end == std::string::npos) end = all.size();
+    argv.push_back(all.substr(at, end - at));
+    at = end + 1;
+  }
+  return argv;
+}
+
+// --provenance: inline JSON (starts with '{') or a file holding a JSON object.
+Result<nlohmann::json> read_provenance(const std::string& arg) {
+  std::string text = arg;
+  if (arg.find_first_not_of(" \t") == std::string::npos || arg[arg.find_first_not_of(" \t")] != '{') {
+    std::ifstream f(arg);
+    if (!f) return Status::error("--provenance " + arg + ": neither a JSON object nor a readable file");
+    text.assign(std::istreambuf_iterator<char>(f), std::istreambuf_iterator<char>());
+  }
+  try {
+    nlohmann::json j = nlohmann::json::parse(text);
+    if (!j.is_object()) return Status::error("--provenance " + arg + ": expected a JSON object");
+    return j;
+  } catch (const std::exception& e) {
+    std::string m = e.what();
+    return Status::error("--provenance " + arg + ": not valid JSON (" + m.substr(0, m.find('\n')) + ")");
+  }
 }
 
 }  // namespace
@@ -191,8 +231,22 @@ void run_train(TrainCli& o) {
         fold_k >= fold_n)
       return fail(kExitBadInput, "--fold " + o.fold + ": expected K/N with N >= 2 and 0 <= K < N");
   }
+  nlohmann::json prov = nlohmann::json::object();
+  if (!o.provenance.empty()) {
+    auto p = read_provenance(o.provenance);
+    if (!p) return fail(kExitBadInput, p.message());
+    prov = std::move(*p);
+  }
   auto src = open_train_data(o.data, &info, &file_split, &file_fold);
   if (!src) return fail(kExitBadInput, src.message());
+  if (o.data.rfind("synthetic:", 0) != 0) {  // the data's content digest (core/hash.h)
+    auto d = file_digest(o.data);
+    if (!d) return fail(kExitBadInput, "--data " + d.message());
+    info["digest"] = *d;
+  }
+  prov["command"] = command_line();
+  prov["code_version"] = std::string(version()) + " (" + git_version() + ")";
+  o.opt.provenance = std::move(prov);
   if (fold_n > 0) {
     if (!file_fold) return fail(kExitBadInput, "--fold: needs a dataset file as --data (" + o.data + " is not one)");
     o.opt.held_out = [file_fold, fold_k, fold_n](int64_t i) { return file_fold(i, fold_n) == fold_k; };

@@ -653,6 +653,7 @@ Result<TrainSummary> run_training(const TrainOptions& o, const SampleSource& dat
                     {"total_steps", total_steps}}},
       {"train_options", ropts}};
   if (o.held_out) sum.manifest["split"]["held_out"] = o.held_out_name;
+  if (!o.provenance.is_null()) sum.manifest["provenance"] = o.provenance;
   if (!o.val_of) {  // the hash split's parameters (a given split is described by its name)
     sum.manifest["split"]["seed"] = o.seed;
     sum.manifest["split"]["val_fraction"] = o.val_fraction;

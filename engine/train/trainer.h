@@ -120,6 +120,11 @@ struct TrainOptions {
   int stop_after_epoch = 0;    // > 0: stop after this epoch (a later --resume continues)
   int log_every = 50;          // progress line every N steps (0: none)
   bool tty = false;            // progress as one '\r'-updated line
+  // Where the run comes from, written into every checkpoint's manifest as "provenance" (absent when
+  // null): the caller's record, e.g. the exact command, the recipe and its digest, the pipeline
+  // step (`train ... --provenance`, `models build`). It changes no weight, so --resume does not
+  // compare it: a resumed run's checkpoints carry the resuming call's provenance.
+  nlohmann::json provenance;
 };
 
 struct EpochMetrics {
