@@ -69,6 +69,8 @@ cvla_module(cvla_engine engine cvla_core EXCLUDE engine/model engine/dataset eng
 cvla_module(cvla_model engine/model cvla_engine cvla_core "${TORCH_LIBRARIES}")
 cvla_module(cvla_dataset engine/dataset cvla_engine cvla_core hdf5::hdf5)
 cvla_module(cvla_train engine/train cvla_model cvla_engine cvla_core "${TORCH_LIBRARIES}")
+# pipeline/ (models build: the recipe and its steps) runs the binary's commands as processes.
+cvla_module(cvla_pipeline pipeline cvla_dataset cvla_engine cvla_core tomlplusplus::tomlplusplus)
 cvla_module(cvla_results results cvla_core SQLite::SQLite3)
 cvla_module(cvla_coordinator coordinator cvla_results cvla_core cppzmq Threads::Threads
   tomlplusplus::tomlplusplus)
@@ -80,7 +82,7 @@ cvla_module(cvla_bench bench cvla_worker cvla_scenarios cvla_engine cvla_sim cvl
 add_executable(criticvla apps/main.cc)
 file(GLOB app_srcs CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/apps/cmd_*.cc)
 target_sources(criticvla PRIVATE ${app_srcs})
-target_link_libraries(criticvla PRIVATE cvla_bench cvla_coordinator cvla_worker cvla_web cvla_results
+target_link_libraries(criticvla PRIVATE cvla_pipeline cvla_bench cvla_coordinator cvla_worker cvla_web cvla_results
   cvla_scenarios cvla_train cvla_model cvla_dataset cvla_engine cvla_sim cvla_core CLI11::CLI11)
 
 enable_testing()
@@ -94,7 +96,7 @@ function(cvla_tests module)
     target_compile_definitions(test_${module} PRIVATE
       CVLA_BINARY="$<TARGET_FILE:criticvla>" CVLA_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
     if(module STREQUAL "apps" OR module STREQUAL "coordinator" OR module STREQUAL "web" OR module STREQUAL "dataset"
-       OR module STREQUAL "train")
+       OR module STREQUAL "train" OR module STREQUAL "pipeline")
       add_dependencies(test_${module} criticvla)  # these tests start the binary
     endif()
     gtest_discover_tests(test_${module} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
@@ -107,6 +109,7 @@ cvla_tests(engine cvla_engine cvla_core)
 cvla_tests(model cvla_model cvla_engine cvla_core)
 cvla_tests(dataset cvla_dataset cvla_worker cvla_scenarios cvla_engine cvla_sim cvla_core)
 cvla_tests(train cvla_train cvla_model cvla_engine cvla_core)
+cvla_tests(pipeline cvla_pipeline cvla_model cvla_dataset cvla_engine cvla_core)
 cvla_tests(results cvla_results cvla_core)
 cvla_tests(coordinator cvla_coordinator cvla_worker cvla_results cvla_scenarios cvla_engine cvla_sim
   cvla_core)

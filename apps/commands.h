@@ -33,6 +33,7 @@ void add_train_commands(CLI::App& app);     // train stage1|stage2|init (and pol
 void add_train_polish_command(CLI::App& train);  // train polish, from add_train_commands
 void add_eval_commands(CLI::App& app);      // eval open-loop
 void add_analyze_commands(CLI::App& app);   // analyze theorem
+void add_models_commands(CLI::App& app);    // models build|show (pipeline/build.h)
 
 // Parses repeated --set key=value; keys must start with one of `prefixes`.
 Result<std::map<std::string, std::string>> parse_settings(const std::vector<std::string>& items,

@@ -64,6 +64,7 @@ int main(int argc, char** argv) {
   cvla::app::add_train_commands(app);
   cvla::app::add_eval_commands(app);
   cvla::app::add_analyze_commands(app);
+  cvla::app::add_models_commands(app);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
