@@ -9,6 +9,7 @@
 #include <toml++/toml.h>
 
 #include "core/hash.h"
+#include "core/toml_text.h"
 
 namespace cvla::pipeline {
 
@@ -106,10 +107,7 @@ class Reader {
 
   // A setting value as `--set` carries it.
   std::string scalar(const toml::node& n, const std::string& key) const {
-    if (auto* s = n.as_string()) return s->get();
-    if (auto* i = n.as_integer()) return std::to_string(i->get());
-    if (auto* f = n.as_floating_point()) return fmt::format("{}", f->get());
-    if (auto* b = n.as_boolean()) return b->get() ? "true" : "false";
+    if (auto t = toml_scalar_text(n)) return *t;
     fail(n.source(), key, "expected a string, number or boolean");
   }
 

@@ -11,6 +11,7 @@
 #include <cmath>
 #include <cstdlib>
 #include <filesystem>
+#include <fstream>
 #include <limits>
 #include <map>
 #include <optional>
@@ -21,6 +22,7 @@
 #include "core/version.h"
 #include "engine/agents.h"
 #include "engine/controller.h"
+#include "engine/model/departures.h"
 #include "engine/model/engine.h"
 #include "engine/past_speeds.h"
 
@@ -308,6 +310,29 @@ Status pin_model(const std::string& agent, std::map<std::string, std::string>* s
   return Status::ok();
 }
 
+namespace {
+// The checkpoint's own departures (engine/model/departures.h) from its header line alone; a file
+// that cannot be read has none here (the agent's setup says why it cannot run).
+std::vector<std::string> checkpoint_departures(const std::string& path, bool stage1_only) {
+  std::ifstream f(path, std::ios::binary);
+  std::string magic, header;
+  if (!std::getline(f, magic) || !std::getline(f, header)) return {};
+  auto h = nlohmann::json::parse(header, nullptr, false);
+  if (!h.is_object()) return {};
+  auto cfg = ModelConfig::from_json(h.value("config", nlohmann::json::object()));
+  if (!cfg) return {};
+  CheckpointMeta meta;
+  meta.stage = h.value("stage", "");
+  meta.manifest = h.value("manifest", nlohmann::json::object());
+  meta.metrics = h.value("metrics", nlohmann::json::object());
+  std::vector<std::string> out;
+  for (auto& d : departures(*cfg, meta))
+    // Stage-1 alone runs only the generator: a Stage-2 file's critic departures do not apply.
+    if (!stage1_only || meta.stage != "stage2" || d.rfind("stage1.", 0) == 0) out.push_back("checkpoint: " + d);
+  return out;
+}
+}  // namespace
+
 std::vector<std::string> setting_departures(const std::string& agent, const std::map<std::string, std::string>& settings) {
   std::vector<std::string> out;
   if (agent != "stage1" && agent != "criticvla") return out;
@@ -316,8 +341,18 @@ std::vector<std::string> setting_departures(const std::string& agent, const std:
       {"agent.gate", "off"},           {"agent.risk_margin", "0"},      {"agent.action_margin", "0"},
       {"agent.speed_merge", "refined"}, {"agent.route_merge", "refined"}, {"agent.expect_beams", "0"},
       {"agent.polish", "off"}};
-  for (const auto& [k, v] : settings)
+  std::map<std::string, std::string> own;
+  for (const auto& [k, v] : settings) {
     if (auto it = paper.find(k); it != paper.end() && it->second != v) out.push_back(k + "=" + v);
+    if (k.rfind("agent.", 0) == 0) own[k.substr(6)] = v;
+  }
+  auto get = [&](const char* k, const char* def) {
+    auto it = own.find(k);
+    return it == own.end() ? std::string(def) : it->second;
+  };
+  const bool stage1_only = agent == "stage1" || get("mode", "critic") == "stage1" || get("steps", "1") == "0";
+  if (auto path = model_checkpoint_path(own))
+    for (auto& d : checkpoint_departures(*path, stage1_only)) out.push_back(std::move(d));
   return out;
 }
 

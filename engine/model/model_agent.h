@@ -92,9 +92,11 @@ inline constexpr const char* kModelDigestKey = "agent.model_digest";
 Status pin_model(const std::string& agent, std::map<std::string, std::string>* settings);
 
 // The ways a model agent's settings (full keys, canonical text as check_settings gives them) make
-// its method differ from the paper's, one "agent.KEY=VALUE" each: the risk gate, logit margins,
-// merges, expected beams, the polish adaptor. Empty for the paper's method and its ablations
-// (refinement steps, noise sigma, the implicit critic) and for other agents.
+// its method differ from the paper's: one "agent.KEY=VALUE" per setting that is not in the paper
+// (the risk gate, logit margins, merges, expected beams, the polish adaptor), then one
+// "checkpoint: ..." per departure of the checkpoint it loads (engine/model/departures.h; for
+// Stage-1 alone only its Stage-1's). Empty for the paper's method and its ablations (refinement
+// steps, noise sigma, the implicit critic, Base data, earlier epochs) and for other agents.
 std::vector<std::string> setting_departures(const std::string& agent, const std::map<std::string, std::string>& settings);
 
 }  // namespace cvla::model

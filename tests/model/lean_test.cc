@@ -430,10 +430,10 @@ TEST(LeanAgree, EngineInferOnBothBackendsOneAndTwoSteps) {
   ASSERT_TRUE(loaded) << loaded.message();
   auto file_lean = lean::Model::load(path);
   ASSERT_TRUE(file_lean) << file_lean.message();
-  auto s = EngineSettings::from_map({{"backend", "lean"}});
+  auto s = EngineSettings::from_map({{"backend", "torch"}});
   ASSERT_TRUE(s);
-  EXPECT_EQ(s->backend, Backend::Lean);
-  EXPECT_EQ(EngineSettings{}.backend, Backend::Torch);
+  EXPECT_EQ(s->backend, Backend::Torch);
+  EXPECT_EQ(EngineSettings{}.backend, Backend::Lean);  // the default, as it agrees
   EXPECT_EQ(EngineSettings::from_map({{"backend", "gpu"}}).message(), "setting backend=gpu: expected lean or torch");
   for (CriticMode mode : {CriticMode::None, CriticMode::Language, CriticMode::Implicit})
     for (int steps : {1, 2})
