@@ -204,6 +204,21 @@ bool variant_abilities_partial(const CampaignData& d, const VariantSummary& v) {
   return false;
 }
 
+// How a variant's method departs from the paper's, as planned (Variant::departures, kept in the
+// run's variant_config): "" for the paper's method.
+std::string variant_departures(const CampaignData& d, const VariantSummary& v) {
+  std::set<std::string> lines;
+  for (const auto& [run, score] : variant_runs(d, v)) {
+    const auto& c = run->variant_config;
+    if (c.is_object() && c.contains("departures") && c["departures"].is_array())
+      for (const auto& x : c["departures"])
+        if (x.is_string()) lines.insert(x.get<std::string>());
+  }
+  std::string out;
+  for (const auto& x : lines) out += (out.empty() ? "" : "; ") + x;
+  return out;
+}
+
 H campaign_page(const CampaignData& d, const Paper& paper, const std::vector<ScenarioSeries>& beside) {
   H b = fmt::format("<p><a href=\"index.html\">All campaigns</a></p><h1>Campaign {} — {}</h1>",
                     d.info.id, esc(d.info.name));
@@ -226,10 +241,14 @@ H campaign_page(const CampaignData& d, const Paper& paper, const std::vector<Sce
        "<th>n</th><th>Routes missing</th><th>Status</th></tr></thead><tbody>";
   for (const auto& v : d.variants) {
     int n = int(v.runs.size());
+    const std::string departs = variant_departures(d, v);
+    const H name = departs.empty() ? esc(v.variant)
+                                   : esc(v.variant) + " <span class=\"inc\" title=\"" + esc(departs) +
+                                         "\">departs from the paper: " + esc(departs) + "</span>";
     b += fmt::format(
         "<tr class=\"ours\"><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td>"
         "<td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
-        esc(v.variant), esc(variant_source(d, v)), mean_pm(v.figure("driving_score"), 1),
+        name, esc(variant_source(d, v)), mean_pm(v.figure("driving_score"), 1),
         mean_pm(v.figure("success_rate"), 100), mean_pm(v.figure("driving_score_stored"), 1),
         mean_pm(v.figure("success_rate_stored"), 100), mean_pm(v.figure("efficiency"), 1),
         mean_pm(v.figure("comfort"), 100), n, variant_missing(d, v),

@@ -50,11 +50,11 @@ nlohmann::json collision_record(int route, double rc) {
 }
 
 int64_t add_run(Store& s, int64_t campaign, const std::string& variant, uint64_t seed,
-                std::vector<int> routes) {
+                std::vector<int> routes, nlohmann::json config = {{"agent", "cruise"}}) {
   RunInfo r;
   r.campaign_id = campaign;
   r.variant = variant;
-  r.variant_config = {{"agent", "cruise"}};
+  r.variant_config = std::move(config);
   r.config_hash = "0123456789abcdef";
   r.seed = seed;
   r.suite = "unit";
@@ -135,6 +135,42 @@ TEST(Report, WritesTablesChartAndRoutePages) {
   EXPECT_NE(route.find("&lt;b&gt;x&lt;/b&gt;"), std::string::npos);
   EXPECT_EQ(route.find("<b>x</b>"), std::string::npos);
   EXPECT_TRUE(fs::exists(out + "/nightly.html"));
+}
+
+// A variant planned with a setting that is not in the paper carries its departures in the run's
+// variant_config (Variant::departures); the leaderboard marks it and leaves the paper's alone.
+TEST(Report, AVariantThatDepartsFromThePaperIsMarked) {
+  TempDir t;
+  std::string db = t.file("d.db");
+  {
+    auto s = Store::open(db, Store::Mode::ReadWrite);
+    ASSERT_TRUE(s) << s.message();
+    CampaignInfo c;
+    c.name = "departs";
+    c.started = "2026-12-01T00:00:00Z";
+    auto cid = (*s)->create_campaign(c);
+    ASSERT_TRUE(cid);
+    Rec ok;
+    ok.route = 1;
+    int64_t paper = add_run(**s, *cid, "paper", 0, {1}, {{"agent", "criticvla"}, {"settings", nlohmann::json::object()}});
+    put(**s, paper, testing::record(ok));
+    int64_t gated = add_run(**s, *cid, "gated", 0, {1},
+                            {{"agent", "criticvla"},
+                             {"settings", {{"agent.gate", "risk"}}},
+                             {"departures", {"agent.gate=risk"}}});
+    put(**s, gated, testing::record(ok));
+    ASSERT_TRUE((*s)->finish_campaign(*cid));
+  }
+  std::string out = t.file("site");
+  Ran r = run_cmd(fmt::format("{} report --db {} --out {}", CVLA_BINARY, q(db), q(out)));
+  ASSERT_EQ(r.rc, 0) << r.out;
+  std::string page = slurp(out + "/campaign-1.html");
+  EXPECT_NE(page.find("gated <span class=\"inc\" title=\"agent.gate=risk\">departs from the paper: agent.gate=risk"),
+            std::string::npos);
+  EXPECT_EQ(page.find("paper <span"), std::string::npos) << "the paper's method is not marked";
+  size_t n = 0;
+  for (size_t at = page.find("departs from the paper"); at != std::string::npos; at = page.find("departs from the paper", at + 1)) ++n;
+  EXPECT_EQ(n, 1u);
 }
 
 TEST(Report, HostileTextIsEscaped) {
