@@ -182,6 +182,16 @@ Result<std::string> campaign_summary(Store& store, int64_t campaign_id) {
     out += fmt::format("  {:<{}}  {:5d}  {:6d}  {:<17}  {}{}\n", v.variant, w, v.seeds.size(), routes, ds_s, sr_s,
                        v.incomplete_runs ? fmt::format("  ({} incomplete runs)", v.incomplete_runs) : "");
   }
+  // Which model a remote variant's policy server served (pinned at planning: agent.server_name).
+  for (const auto& v : sums)
+    for (const auto& r : *runs) {
+      if (r.variant != v.variant || !r.variant_config.is_object()) continue;
+      const auto set = r.variant_config.value("settings", nlohmann::json::object());
+      if (!set.is_object() || !set.contains("agent.server_name")) continue;
+      out += fmt::format("  {} served by {} {} ({})\n", v.variant, set.value("agent.server_name", std::string()),
+                         set.value("agent.server_version", std::string()), set.value("agent.url", std::string()));
+      break;
+    }
   return out;
 }
 

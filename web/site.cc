@@ -176,7 +176,20 @@ std::string variant_source(const CampaignData& d, const VariantSummary& v) {
     else
       ours = true;
   }
-  if (files.empty()) return "criticvla (sim)";
+  if (files.empty()) {
+    // A policy server's model, as pinned at planning (agent.server_name / server_version).
+    for (const auto& [run, score] : variant_runs(d, v)) {
+      const auto& c = run->variant_config;
+      if (!c.is_object() || !c.contains("settings") || !c["settings"].is_object()) continue;
+      const auto& set = c["settings"];
+      if (set.contains("agent.server_name") && set["agent.server_name"].is_string())
+        return "criticvla (sim), served: " + set["agent.server_name"].get<std::string>() +
+               (set.contains("agent.server_version") && set["agent.server_version"].is_string()
+                    ? " " + set["agent.server_version"].get<std::string>()
+                    : "");
+    }
+    return "criticvla (sim)";
+  }
   std::string f;
   for (const auto& x : files) f += (f.empty() ? "" : ", ") + x;
   return (ours ? "mixed: criticvla (sim), imported " : "CARLA (imported: ") + f + (ours ? "" : ")");

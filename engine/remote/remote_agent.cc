@@ -20,6 +20,7 @@ struct RemoteSettings {
   double timeout_s = 60.0;
   double connect_timeout_s = 20.0;
   std::string server_digest;
+  std::string server_name, server_version;  // what the digest was read from, for people
   double speed = 1e9;
   bool creep = true;
 
@@ -31,6 +32,8 @@ struct RemoteSettings {
           .number("timeout_s", &R::timeout_s, 0.001, 3600, "seconds one step may take before the route ends as crashed")
           .number("connect_timeout_s", &R::connect_timeout_s, 0.001, 600, "seconds to connect and read the metadata")
           .text("server_digest", &R::server_digest, "the server's metadata digest, pinned when a campaign is planned")
+          .text("server_name", &R::server_name, "the served model's name, pinned with the digest (shown by summaries)")
+          .text("server_version", &R::server_version, "the served model's version, pinned with the digest")
           .number("speed", &R::speed, 0, 1e9, "cap on the driven speed of a plan action, m/s")
           .choice("creep", &R::creep, std::vector<std::pair<std::string, bool>>{{"on", true}, {"off", false}},
                   "the controller's deadlock creep (plan actions)");
@@ -172,7 +175,10 @@ Status pin_remote(const std::string& agent, std::map<std::string, std::string>* 
   if (!c) return Status::error(fmt::format("{} (the policy server must run when the campaign is planned: its metadata "
                                            "goes into the config hash)", c.message()));
   const std::string digest = (*c)->server().digest;
+  const std::string name = (*c)->server().name, version = (*c)->server().version;
   (*c)->close();
+  settings->emplace("agent.server_name", name);
+  if (!version.empty()) settings->emplace("agent.server_version", version);
   auto [it, added] = settings->emplace(kServerDigestKey, digest);
   if (!added && it->second != digest)
     return Status::error(fmt::format("{}={} but the server at {} is {}", kServerDigestKey, it->second, s->url, digest));

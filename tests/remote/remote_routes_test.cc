@@ -5,6 +5,8 @@
 // are generous upper bounds.
 #include <arpa/inet.h>
 #include <gtest/gtest.h>
+
+#include <fstream>
 #include <netinet/in.h>
 #include <sys/socket.h>
 
@@ -281,6 +283,13 @@ TEST(RemoteCampaign, TwoWorkersShareOneServerAndTheConfigNamesIt) {
     EXPECT_EQ(recs[0]["status"], "Completed") << key << ": " << error_of(recs[0]);
     EXPECT_EQ(recs[0]["criticvla"]["agent_stats"]["server_name"], "rule_policy");
   }
+  // The summary and the report name the served model (pinned at planning).
+  EXPECT_NE(c.output().find("default served by rule_policy 1 (" + s->url() + ")"), std::string::npos) << c.output();
+  CliRun rep = run_cli("report --db " + db + " --out " + s->dir + "/site");
+  ASSERT_EQ(rep.code, 0) << rep.err;
+  std::ifstream page(s->dir + "/site/campaign-1.html");
+  std::string html((std::istreambuf_iterator<char>(page)), std::istreambuf_iterator<char>());
+  EXPECT_NE(html.find("served: rule_policy 1"), std::string::npos);
   // The plan pinned the server's metadata digest: the same campaign resumed against a server
   // with other metadata is refused.
   s.reset();
