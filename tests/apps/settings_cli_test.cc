@@ -116,9 +116,9 @@ TEST_F(SettingsCli, EqualConfigsWrittenDifferentlyPlanWithOneHash) {
 TEST_F(SettingsCli, AgentsListsAndShowsEveryAgentsSettings) {
   CliRun list = run_cli("agents");
   ASSERT_EQ(list.code, 0) << list.err;
-  for (const char* name : {"cruise", "expert", "stage1", "criticvla", "world"})
+  for (const char* name : {"cruise", "expert", "stage1", "criticvla", "remote", "world"})
     EXPECT_NE(list.out.find(name), std::string::npos) << name;
-  for (const std::string name : {"cruise", "expert", "stage1", "criticvla", "world"}) {
+  for (const std::string name : {"cruise", "expert", "stage1", "criticvla", "remote", "world"}) {
     CliRun show = run_cli("agents show " + name + " --json");
     ASSERT_EQ(show.code, 0) << name << ": " << show.err;
     auto j = nlohmann::json::parse(show.out);
