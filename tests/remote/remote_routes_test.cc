@@ -6,6 +6,7 @@
 #include <arpa/inet.h>
 #include <gtest/gtest.h>
 
+#include <filesystem>
 #include <fstream>
 #include <netinet/in.h>
 #include <sys/socket.h>
@@ -266,13 +267,21 @@ std::vector<std::string> campaign_args(const std::string& spec, const std::strin
   return {CVLA_BINARY, "campaign", "run", spec, "--db", db, "--workers", std::to_string(workers), "--progress", "quiet"};
 }
 
+// A smoke campaign of the remote agent against `url`, written to DIR/c.toml (the store DIR/c.db).
+std::string remote_spec(const std::string& dir, const std::string& name, const std::string& routes, int retries,
+                        const std::string& url) {
+  const std::string spec = dir + "/c.toml";
+  write_text(spec, "name = \"" + name + "\"\nsuite = \"smoke\"\nroutes = [" + routes +
+                       "]\nseeds = [0]\nagent = \"remote\"\nretries = " + std::to_string(retries) +
+                       "\n[settings]\n\"agent.url\" = \"" + url + "\"\n");
+  return spec;
+}
+
 TEST(RemoteCampaign, TwoWorkersShareOneServerAndTheConfigNamesIt) {
   REQUIRE_PYTHON();
   auto s = rule_server("campaign");
   ASSERT_TRUE(s);
-  const std::string spec = s->dir + "/c.toml", db = s->dir + "/c.db";
-  write_text(spec, "name = \"remote2\"\nsuite = \"smoke\"\nroutes = [0, 2]\nseeds = [0]\nagent = \"remote\"\n"
-                   "retries = 1\n[settings]\n\"agent.url\" = \"" + s->url() + "\"\n");
+  const std::string spec = remote_spec(s->dir, "remote2", "0, 2", 1, s->url()), db = s->dir + "/c.db";
   Proc c(campaign_args(spec, db, 2), s->dir + "/campaign.txt");
   ASSERT_EQ(c.wait(600), 0) << c.output();
   auto stored = read_campaign(db, "remote2");
@@ -295,8 +304,7 @@ TEST(RemoteCampaign, TwoWorkersShareOneServerAndTheConfigNamesIt) {
   s.reset();
   auto other = rule_server("campaign-other", {"--arg", "speed=5", "--arg", "action=plan"});
   ASSERT_TRUE(other);
-  write_text(spec, "name = \"remote2\"\nsuite = \"smoke\"\nroutes = [0, 2]\nseeds = [0]\nagent = \"remote\"\n"
-                   "retries = 1\n[settings]\n\"agent.url\" = \"" + other->url() + "\"\n");
+  remote_spec(std::filesystem::path(spec).parent_path().string(), "remote2", "0, 2", 1, other->url());
   auto again = campaign_args(spec, db, 1);
   again.push_back("--resume");
   Proc r(again, other->dir + "/resume.txt");
@@ -310,9 +318,7 @@ TEST(RemoteCampaign, AServerThatFailsOnceCompletesWithTheRetry) {
   REQUIRE_PYTHON();
   auto s = fault_server("textonce");
   ASSERT_TRUE(s);
-  const std::string spec = s->dir + "/c.toml", db = s->dir + "/c.db";
-  write_text(spec, "name = \"retry\"\nsuite = \"smoke\"\nroutes = [0]\nseeds = [0]\nagent = \"remote\"\n"
-                   "retries = 2\n[settings]\n\"agent.url\" = \"" + s->url() + "\"\n");
+  const std::string spec = remote_spec(s->dir, "retry", "0", 2, s->url()), db = s->dir + "/c.db";
   Proc c(campaign_args(spec, db, 1), s->dir + "/campaign.txt");
   ASSERT_EQ(c.wait(600), 0) << c.output();
   EXPECT_NE(c.output().find("Failed - Agent crashed"), std::string::npos) << c.output();
