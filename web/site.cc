@@ -553,8 +553,9 @@ H index_page(const std::vector<CampaignData>& all, const std::vector<CampaignDat
     if (d->variants.empty()) main += first + "<td colspan=\"6\">no runs</td></tr>";
     for (size_t i = 0; i < d->variants.size(); ++i) {
       const VariantSummary& v = d->variants[i];
-      std::string seeds;
+      std::string seeds;  // how many, then which: "3 (0,1,2)"
       for (size_t k = 0; k < v.seeds.size(); ++k) seeds += (k ? "," : "") + std::to_string(v.seeds[k]);
+      seeds = fmt::format("{} ({})", v.seeds.size(), seeds);
       int n = int(v.runs.size());
       std::string status = v.incomplete_runs
                                ? fmt::format("<span class=\"inc\">incomplete ({} of {} runs; {} routes "

@@ -358,7 +358,7 @@ TEST(Report, FrontPageShowsEachLeaderboardNewestFirstWithTheNightlyTrend) {
   ASSERT_NE(m, std::string::npos);
   EXPECT_LT(n1, n0) << "newest first";
   EXPECT_LT(n0, m);
-  EXPECT_NE(index.find("<td>base</td><td>criticvla (sim)</td><td>82.50 ± 24.75</td><td>75.00 ± 35.36</td><td>0,1</td>"
+  EXPECT_NE(index.find("<td>base</td><td>criticvla (sim)</td><td>82.50 ± 24.75</td><td>75.00 ± 35.36</td><td>2 (0,1)</td>"
                        "<td>complete</td>"),
             std::string::npos)
       << "variant, source, DS, SR, seeds, status";
