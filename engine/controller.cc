@@ -20,6 +20,20 @@ double WindowPid::step(double error) {
   return kp_ * error + ki_ * integral + kd_ * derivative;
 }
 
+Plan move_plan(const Plan& p, const Pose2& from, const Pose2& to) {
+  Plan out;
+  for (int i = 0; i < kRoutePoints; ++i) out.route[i] = to.to_local(from.to_world(p.route[i]));
+  for (int i = 0; i < kSpeedPoints; ++i) out.speed[i] = to.to_local(from.to_world(p.speed[i]));
+  return out;
+}
+
+void cap_plan_speed(Plan* plan, double cap) {
+  if (double v = plan_desired_speed(*plan); v > cap) {
+    const double k = cap / v;
+    for (auto& p : plan->speed) p *= k;
+  }
+}
+
 double plan_desired_speed(const Plan& plan) {
   const Vec2& a = plan.speed[ctrl::kDesiredFrom];
   const Vec2& b = plan.speed[ctrl::kDesiredTo];

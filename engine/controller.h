@@ -124,6 +124,11 @@ struct ControllerDebug {
 
 // Desired speed of a plan: distance between the 0.5 s and 1.0 s speed points over 0.5 s.
 double plan_desired_speed(const Plan& plan);
+// A plan made in the ego frame at `from`, expressed in the ego frame at `to` (a held plan still
+// points at the same place on the road).
+Plan move_plan(const Plan& plan, const Pose2& from, const Pose2& to);
+// Pulls the speed points towards the ego so the plan's desired speed is at most `cap` (m/s).
+void cap_plan_speed(Plan* plan, double cap);
 // Aim distance (m) for the current speed: clip(0.9755 v_kmh + 1.915, 24, 105) / 10.
 double aim_distance_for_speed(double speed);
 // The point `distance` metres along the polyline origin -> route[0] -> ... -> route[19], ego frame

@@ -34,13 +34,6 @@ namespace {
 
 std::string compiled_source_dir() { return std::string(source_dir()) + "/"; }
 
-Plan move_plan(const Plan& p, const Pose2& from, const Pose2& to) {
-  Plan out;
-  for (int i = 0; i < kRoutePoints; ++i) out.route[i] = to.to_local(from.to_world(p.route[i]));
-  for (int i = 0; i < kSpeedPoints; ++i) out.speed[i] = to.to_local(from.to_world(p.speed[i]));
-  return out;
-}
-
 // The model agents' settings (agent.<name>); the initialisers are the defaults, except `mode`,
 // whose default is the agent's own (critic for criticvla; stage1 accepts only stage1).
 struct ModelAgentSettings {
@@ -205,11 +198,7 @@ class ModelAgent : public Agent {
     ++steps_;
     AgentOutput out;
     Plan plan = move_plan(last_->plan(), plan_pose_, now);
-    if (double v = plan_desired_speed(plan); v > speed_cap_) {
-      // Cap: the speed points pulled towards the ego so the desired speed is the cap.
-      const double k = speed_cap_ / v;
-      for (auto& p : plan.speed) p *= k;
-    }
+    cap_plan_speed(&plan, speed_cap_);
     out.control = controller_.step(plan, frame.speed);
     out.plan = plan;
     if (settings_.mode != CriticMode::None) {

@@ -43,13 +43,6 @@ struct RemoteSettings {
   }
 };
 
-Plan move_plan(const Plan& p, const Pose2& from, const Pose2& to) {
-  Plan out;
-  for (int i = 0; i < kRoutePoints; ++i) out.route[i] = to.to_local(from.to_world(p.route[i]));
-  for (int i = 0; i < kSpeedPoints; ++i) out.speed[i] = to.to_local(from.to_world(p.speed[i]));
-  return out;
-}
-
 std::string seconds(double s) { return fmt::format("{:g} s", s); }
 
 class RemoteAgent : public Agent {
@@ -98,10 +91,7 @@ class RemoteAgent : public Agent {
       out.control = *last_.control;
     } else {
       Plan plan = move_plan(*last_.plan, plan_pose_, now);
-      if (double v = plan_desired_speed(plan); v > settings_.speed) {
-        const double k = settings_.speed / v;  // speed points pulled towards the ego: desired = the cap
-        for (auto& p : plan.speed) p *= k;
-      }
+      cap_plan_speed(&plan, settings_.speed);
       out.control = controller_.step(plan, frame.speed);
       out.plan = plan;
     }
